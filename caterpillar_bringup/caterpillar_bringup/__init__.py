@@ -1,0 +1,1 @@
+"""caterpillar_bringup."""

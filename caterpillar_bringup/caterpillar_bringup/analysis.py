@@ -1,0 +1,92 @@
+"""Summaries of a run, from sampled positions and phases alone.
+
+Pure numpy: the same functions summarise a reference-integrator trajectory
+and (later) a recording, so `simulate`, `launch` and `analyze` print the
+same keys.
+
+Definitions
+-----------
+distance_cm    centre of mass at the end minus at the start.
+speed_cm_s     centre-of-mass displacement over the second half / its duration.
+pair_lags_rad  per neighbouring pair (k, k+1), wrap(theta_k - theta_{k+1}) to
+               (-pi, pi], averaged over the last quarter; positive when the
+               rear oscillator leads (an anterograde wave; mass N-1 is the head).
+phase_lag_rad  the sum of pair_lags_rad: the accumulated rear-to-front lag.
+gait           "stalled"  if |speed| < STALL_SPEED;
+               "inching"  if the oscillators without sensory feedback
+                          (legless rear masses) in the middle of the body are
+                          nearly in phase (every such pair |lag| < IN_PHASE)
+                          while the whole wave stays under 1.5 pi;
+               "crawling" otherwise with a positive (anterograde) lag;
+               "retrograde" if the lag is negative.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+STALL_SPEED = 1e-3  # cm/s
+IN_PHASE = 0.35  # rad: a pair this close counts as "nearly in phase"
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    return math.pi - np.mod(math.pi - np.asarray(angle, dtype=float), 2.0 * math.pi)
+
+
+def pair_lags(theta: np.ndarray) -> np.ndarray:
+    """wrap(theta_k - theta_{k+1}) over the last axis: shape (..., K-1)."""
+    return wrap(theta[..., :-1] - theta[..., 1:])
+
+
+def phase_lag_series(theta: np.ndarray) -> np.ndarray:
+    """The accumulated rear-to-front lag at every sample: shape (...,)."""
+    return pair_lags(theta).sum(axis=-1)
+
+
+def last_quarter(t: np.ndarray) -> np.ndarray:
+    return t >= t[0] + 0.75 * (t[-1] - t[0])
+
+
+def classify(speed: float, lags: np.ndarray, alpha: np.ndarray) -> str:
+    total = float(np.sum(lags))
+    if abs(speed) < STALL_SPEED:
+        return "stalled"
+    if total < 0:
+        return "retrograde"
+    n = len(alpha)
+    # Pairs (k, k+1) in the middle third of the body whose two oscillators both lack feedback.
+    middle = [k for k in range(len(lags)) if n / 3 <= k + 1 <= 2 * n / 3 and alpha[k] == 0 and alpha[k + 1] == 0]
+    if middle and all(abs(lags[k]) < IN_PHASE for k in middle) and total < 1.5 * math.pi:
+        return "inching"
+    return "crawling"
+
+
+def summarize(t: np.ndarray, x: np.ndarray, theta: np.ndarray, alpha: np.ndarray,
+              final_x: np.ndarray | None = None, final_theta: np.ndarray | None = None) -> dict[str, Any]:
+    """Summary of one run: t (T,), x (T, N), theta (T, K), alpha (N,)."""
+    t = np.asarray(t, dtype=float)
+    com = x.mean(axis=-1)
+    half = t >= t[0] + 0.5 * (t[-1] - t[0])
+    t_half = t[half]
+    span = t_half[-1] - t_half[0]
+    speed = float((com[half][-1] - com[half][0]) / span) if span > 0 else 0.0
+    lags = pair_lags(theta[last_quarter(t)]).mean(axis=0)
+    fx = x[-1] if final_x is None else final_x
+    fth = theta[-1] if final_theta is None else final_theta
+    return {
+        "distance_cm": float(com[-1] - com[0]),
+        "speed_cm_s": speed,
+        "phase_lag_rad": float(lags.sum()),
+        "gait": classify(speed, lags, np.asarray(alpha)),
+        "pair_lags_rad": [float(v) for v in lags],
+        "duration_s": float(t[-1] - t[0]),
+        "final_positions": [float(v) for v in fx],
+        "final_phases": [float(v) for v in fth],
+    }
+
+
+def summarize_trajectory(traj, r: int = 0) -> dict[str, Any]:
+    return summarize(traj.t, traj.x[r], traj.theta[r], traj.alpha[r], traj.final_x[r], traj.final_theta[r])

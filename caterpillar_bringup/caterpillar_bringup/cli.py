@@ -1,0 +1,97 @@
+"""The `caterpillar` command-line tool."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Sequence
+
+from . import analysis, config, reference
+
+USER_ERRORS = (config.ConfigError, *config.PARAMETER_ERRORS)
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", default="model_ii",
+                   help=f"one of {', '.join(config.CONFIG_NAMES)} or a path to a ROS 2 params YAML file")
+    p.add_argument("--segments", type=int, help="N, the number of masses (N - 1 oscillators)")
+    p.add_argument("--duration", type=float, help="simulated seconds")
+    p.add_argument("--seed", type=int, help="seed of the initial phases")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a model parameter, e.g. --set p=1 --set sigma=0 (repeatable)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+
+def load_config(args: argparse.Namespace) -> config.ModelConfig:
+    overrides = config.parse_set(args.set)
+    for name in ("segments", "duration", "seed"):
+        value = getattr(args, name)
+        if value is not None:
+            overrides[name] = value
+    return config.load(args.config, overrides)
+
+
+def print_summary(summary: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary))
+        return
+    print(f"config            {summary['config']}")
+    print(f"distance          {summary['distance_cm']:.3f} cm")
+    print(f"speed (2nd half)  {summary['speed_cm_s']:.4f} cm/s")
+    print(f"phase lag         {summary['phase_lag_rad']:.3f} rad  ({summary['phase_lag_rad'] / math.pi:.2f} pi, rear to front)")
+    print(f"gait              {summary['gait']}")
+    print("pair lags (rad)   " + " ".join(f"{v:+.2f}" for v in summary["pair_lags_rad"]))
+    print("final positions   " + " ".join(f"{v:.3f}" for v in summary["final_positions"]))
+    print("final phases      " + " ".join(f"{v:.3f}" for v in summary["final_phases"]))
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    cfg = load_config(args)
+    traj = reference.simulate(cfg, progress=sys.stderr.isatty() and not args.json)
+    summary = {"config": cfg.name, **analysis.summarize_trajectory(traj)}
+    print_summary(summary, args.json)
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from . import reproduce
+
+    reproduce.main(out=args.out, quick=args.quick, seeds=args.seeds, progress=not args.no_progress)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="caterpillar",
+        description="Decentralized caterpillar gait control (Umedachi et al. 2016) on ROS 2.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("simulate", help="run the centralized reference integrator and print a summary")
+    _add_run_options(p)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("reproduce", help="reproduce the paper's figures 4, 5, 7 and 9 and its claims")
+    p.add_argument("--out", required=True, help="output folder for PNGs, results.json and results.md")
+    p.add_argument("--quick", action="store_true", help="short runs (well under a minute)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per configuration (default 3, quick 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_reproduce)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except USER_ERRORS as exc:
+        print(f"caterpillar {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"caterpillar {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""The centralized reference integrator: both cores in one process.
+
+It runs the update schedule the node graph runs. At control tick n (time
+t_n = n * control_dt):
+
+1. the plant reads the shear s_i(t_n) = mu_i x'_i of every mass (eq. 2.4);
+2. every oscillator k steps eq. 2.6 by explicit Euler over one tick, from its
+   own phase, its neighbours' phases at tick n and the shear of mass k:
+   theta_k(n+1) = theta_k(n) + control_dt * theta'_k;
+3. the plant integrates eq. 2.1-2.5 over [t_n, t_{n+1}] in `substeps` physics
+   steps with the resting lengths L(theta(n)) held.
+
+Steps 2 and 3 use only tick-n inputs, so in the node graph they run in
+parallel and one tick is one exchange (shears out, phases back). With
+control_dt == dt the control tick is the physics step.
+
+A batch of runs (same N and schedule, any leg layouts and parameters) steps
+as one set of arrays of shape (R, N): this is the fast path for sweeps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Sequence
+
+import numpy as np
+
+from plant_sim import chain
+from segment_controller import oscillator as osc
+
+from .config import ModelConfig
+
+_SAME = ("segments", "dt", "control_dt", "integrator", "waveform", "shear_source")
+
+
+@dataclass
+class Trajectory:
+    """Samples of one or more runs. Arrays have a leading run axis of length R."""
+
+    configs: list[ModelConfig]
+    t: np.ndarray  # (T,) sample times (s)
+    x: np.ndarray  # (R, T, N) mass positions (cm)
+    theta: np.ndarray  # (R, T, N-1) phases in [0, 2 pi)
+    alpha: np.ndarray  # (R, N)
+    final_x: np.ndarray  # (R, N) at the end of the run (not decimated)
+    final_v: np.ndarray
+    final_theta: np.ndarray  # (R, N-1)
+
+    def run(self, r: int) -> "Trajectory":
+        """The r-th run alone (still with a run axis of length 1)."""
+        s = slice(r, r + 1)
+        return Trajectory([self.configs[r]], self.t, self.x[s], self.theta[s], self.alpha[s],
+                          self.final_x[s], self.final_v[s], self.final_theta[s])
+
+
+def initial_phases(cfg: ModelConfig) -> np.ndarray:
+    """Initial phases: uniform on [0, 2 pi) from the seed, or all zero."""
+    if cfg.initial_phase == "zero":
+        return np.zeros(cfg.n_oscillators)
+    return np.random.default_rng(cfg.seed).uniform(0.0, osc.TWO_PI, size=cfg.n_oscillators)
+
+
+def _stack(values: Sequence[float]) -> np.ndarray | float:
+    arr = np.asarray(values, dtype=float)[:, None]
+    return float(arr[0, 0]) if np.all(arr == arr[0, 0]) else arr
+
+
+def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | None = None,
+             record_dt: float = 0.1, progress: bool = False) -> Trajectory:
+    """Run one config or a batch and return the sampled trajectory.
+
+    duration defaults to each config's own (they must agree in a batch);
+    samples are taken every record_dt (rounded to whole ticks) and at t = 0.
+    """
+    cfgs = [configs] if isinstance(configs, ModelConfig) else list(configs)
+    if not cfgs:
+        raise ValueError("simulate needs at least one config")
+    for key in _SAME:
+        values = {getattr(c, key) for c in cfgs}
+        if len(values) > 1:
+            raise ValueError(f"a batch must share {key}; got {sorted(values)}")
+    if duration is None:
+        durations = {c.duration for c in cfgs}
+        if len(durations) > 1:
+            raise ValueError("a batch must share duration; pass duration=")
+        duration = durations.pop()
+    c0 = cfgs[0]
+    n_ticks = round(duration / c0.control_dt)
+    every = max(1, round(record_dt / c0.control_dt))
+
+    # Per-run parameters as (R, 1) columns (or scalars when all runs agree).
+    op = SimpleNamespace(**{name: _stack([getattr(c.oscillator_params(), name) for c in cfgs])
+                            for name in ("omega", "epsilon", "sigma", "L_bar", "A")},
+                         waveform=c0.waveform)
+    cp = SimpleNamespace(**{name: _stack([getattr(c, name) for c in cfgs]) for name in ("m", "k", "c")},
+                         dt=c0.dt, integrator=c0.integrator, alpha=None)
+    alpha = np.array([c.alphas() for c in cfgs])
+    theta = np.array([initial_phases(c) for c in cfgs])
+    state = chain.at_rest(osc.resting_length(theta, op))
+
+    n_samples = n_ticks // every + 1
+    R, N = alpha.shape
+    xs = np.empty((R, n_samples, N))
+    ths = np.empty((R, n_samples, N - 1))
+    xs[:, 0], ths[:, 0] = state.x, theta
+    bar = _progress(n_ticks, c0.control_dt, progress)
+    for n in range(n_ticks):
+        L = osc.resting_length(theta, op)
+        s = chain.segment_shear(chain.shear(state.x, state.v, alpha), c0.shear_source)
+        theta_next = osc.step_chain(theta, s, c0.control_dt, op)
+        state = chain.advance(state, L, cp, c0.substeps, alpha=alpha)
+        theta = theta_next
+        if (n + 1) % every == 0:
+            j = (n + 1) // every
+            xs[:, j], ths[:, j] = state.x, theta
+        if bar is not None and (n + 1) % 100 == 0:
+            bar.update(100)
+    if bar is not None:
+        bar.close()
+    t = np.arange(n_samples) * every * c0.control_dt
+    return Trajectory(cfgs, t, xs, ths, alpha, state.x, state.v, theta)
+
+
+def _progress(n_ticks: int, control_dt: float, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=n_ticks, unit="tick", desc="simulating", leave=False, mininterval=0.5)
