@@ -17,11 +17,11 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
-from plant_sim.chain import INTEGRATORS, SHEAR_SOURCES, ChainParams
+from plant_sim.chain import SHEAR_SOURCES, ChainParams
 from plant_sim.errors import ParameterError
 from plant_sim.layouts import LAYOUTS, alpha_for
 from segment_controller.errors import ParameterError as OscillatorParameterError
-from segment_controller.oscillator import WAVEFORMS, OscillatorParams
+from segment_controller.oscillator import OscillatorParams
 
 # A bad parameter value, from either core; each names the parameter.
 PARAMETER_ERRORS = (ParameterError, OscillatorParameterError)
@@ -29,6 +29,10 @@ PARAMETER_ERRORS = (ParameterError, OscillatorParameterError)
 CONFIG_NAMES = ("model_i", "model_ii", "model_iii", "robot_crawling", "robot_inching")
 INITIAL_PHASES = ("random", "zero")
 FEEDBACK_READINGS = ("printed", "rescaled")
+# The "rescaled" reading multiplies sigma by this: the smallest whole scale at
+# which all three phase-shift claims of section 2.5 hold within 20 % with a
+# margin over the seed spread (`caterpillar reproduce` re-runs the scan).
+RESCALED_FEEDBACK_SCALE = 6.0
 
 
 class ConfigError(ValueError):
@@ -60,7 +64,7 @@ class ModelConfig:
     # feedback_scale, the smallest departure from the text that reproduces
     # the reported phase shifts.
     feedback: str = "printed"
-    feedback_scale: float = 1.0
+    feedback_scale: float = RESCALED_FEEDBACK_SCALE  # used only when feedback == "rescaled"
     shear_source: str = "rear"  # which mass feeds segment k: rear (eq. 2.7), front, mean
     # schedule
     dt: float = 1e-3  # physics step (s)

@@ -17,7 +17,7 @@
     sigma: 0.2
     waveform: cosine
     feedback: printed     # or "rescaled" (sigma * feedback_scale), see README
-    feedback_scale: 1.0
+    feedback_scale: 6.0   # sigma multiplier of the "rescaled" reading
     shear_source: rear    # segment k senses mass k (eq. 2.7)
     dt: 0.001             # physics step (s)
     control_dt: 0.01      # control tick (s), 100 Hz

@@ -1,0 +1,99 @@
+# Reproducible environment, build, tests and demo of this repository.
+#
+#   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
+#   make test       pytest on tests/ (PYTEST_ARGS="-k foo -x" passes options through)
+#   make demo       a 60 s simulated run of model II with 12 segments
+#   make clean      remove build/ install/ (keeps .venv)
+#   make distclean  also remove .venv
+#
+# Every step is guarded by a stamp file in .venv, so a second `make setup` does nothing.
+# The run-time environment is set in one place: scripts/env.sh.
+
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := setup
+
+PYTHON     ?= python3.11
+PYVER      := 3.11
+CMAKE      ?= cmake
+ROOT       := $(abspath .)
+VENV       := $(ROOT)/.venv
+VPY        := $(VENV)/bin/python
+SITE       := $(VENV)/lib/python$(PYVER)/site-packages
+ENV        := $(ROOT)/scripts/env.sh
+BUILD      := $(ROOT)/build
+PYTEST_ARGS ?=
+# this machine's pip config names local file indexes that lack most projects: one warning each
+PIP_NOISE  := is ignored: it is neither a file nor a directory
+
+PY_PKGS      := plant_sim segment_controller caterpillar_bringup
+# what an (editable) install copies or reads: metadata, entry points, and data_files
+# (resource markers, YAML configs are copied into .venv/share, not linked)
+PY_PKG_FILES := $(wildcard $(foreach p,$(PY_PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml \
+                  $(p)/resource/* $(p)/$(p)/configs/*.yaml))
+PY_PKGS_HERE := $(patsubst %/setup.py,%,$(wildcard $(addsuffix /setup.py,$(PY_PKGS))))
+MSGS_SRC     := $(shell find caterpillar_msgs -type f ! -name '*~' ! -name '.*')
+
+STAMP_REQ  := $(VENV)/.stamp-requirements
+STAMP_MSGS := $(VENV)/.stamp-caterpillar_msgs
+STAMP_EDIT := $(VENV)/.stamp-editable
+VENV_PTH   := $(SITE)/caterpillar_venv.pth
+
+.PHONY: setup test demo clean distclean
+
+setup: $(STAMP_REQ) $(VENV_PTH) $(STAMP_MSGS) $(STAMP_EDIT)
+
+$(VPY):
+	$(PYTHON) -m venv $(VENV)
+
+# ROS wheels + tools; then repoint the wheels' CMake exports (inside the venv only).
+$(STAMP_REQ): requirements.txt scripts/fix_wheel_cmake_exports.py | $(VPY)
+	$(VPY) -m pip install --quiet -r requirements.txt 2>&1 | { grep -v "$(PIP_NOISE)" || true; }
+	$(VPY) scripts/fix_wheel_cmake_exports.py
+	touch $@
+
+# Defaults AMENT_PREFIX_PATH to the venv for every venv python start (setdefault:
+# an AMENT_PREFIX_PATH that is already set, e.g. by scripts/env.sh, wins).
+$(VENV_PTH): | $(VPY)
+	printf '%s\n' "import os, sys; os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)" > $@
+
+# caterpillar_msgs: plain cmake, installed into the venv prefix next to the wheels' msgs.
+$(STAMP_MSGS): $(STAMP_REQ) $(MSGS_SRC)
+	mkdir -p $(BUILD)
+	$(ENV) $(CMAKE) -S caterpillar_msgs -B $(BUILD)/caterpillar_msgs \
+	    -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
+	    -DCMAKE_PREFIX_PATH=$(VENV) -DCMAKE_INSTALL_PREFIX=$(VENV) \
+	    -DPython3_EXECUTABLE=$(VPY) -DPython3_FIND_VIRTUALENV=ONLY \
+	    > $(BUILD)/caterpillar_msgs.configure.log 2>&1 \
+	    || { tail -40 $(BUILD)/caterpillar_msgs.configure.log; exit 1; }
+	$(ENV) $(CMAKE) --build $(BUILD)/caterpillar_msgs -j$$(nproc) \
+	    > $(BUILD)/caterpillar_msgs.build.log 2>&1 \
+	    || { tail -40 $(BUILD)/caterpillar_msgs.build.log; exit 1; }
+	$(CMAKE) --install $(BUILD)/caterpillar_msgs > $(BUILD)/caterpillar_msgs.install.log 2>&1 \
+	    || { tail -40 $(BUILD)/caterpillar_msgs.install.log; exit 1; }
+	env -u AMENT_PREFIX_PATH -u LD_LIBRARY_PATH -u PYTHONPATH -u _ROS_WHEELS_BOOTSTRAP_COMPLETE \
+	    $(VPY) -c "import caterpillar_msgs.msg, caterpillar_msgs.srv; print('caterpillar_msgs installed in $(VENV)')"
+	touch $@
+
+# The ament_python packages, editable (no build isolation: the venv's setuptools is used;
+# no deps: requirements.txt is the one list of dependencies). Editable wheels carry no
+# data_files, so install_data_files.py copies them (ament index markers, package.xml,
+# configs) into .venv/share, as colcon would.
+$(STAMP_EDIT): $(STAMP_REQ) $(PY_PKG_FILES) scripts/install_data_files.py
+	@missing="$(filter-out $(PY_PKGS_HERE),$(PY_PKGS))"; \
+	 if [ -n "$$missing" ]; then echo "warning: no setup.py yet in: $$missing"; fi
+	$(if $(PY_PKGS_HERE),$(VPY) -m pip install --quiet --no-deps --no-build-isolation $(addprefix -e ./,$(PY_PKGS_HERE)) 2>&1 | { grep -v "$(PIP_NOISE)" || true; })
+	$(if $(PY_PKGS_HERE),$(VPY) scripts/install_data_files.py $(PY_PKGS_HERE))
+	touch $@
+
+test: setup
+	$(ENV) $(VPY) -m pytest $(PYTEST_ARGS)
+
+demo: setup
+	$(ENV) caterpillar simulate --config model_ii --segments 12 --duration 60
+
+clean:
+	rm -rf $(BUILD) $(ROOT)/install
+
+distclean: clean
+	rm -rf $(VENV)

@@ -1,0 +1,430 @@
+"""`caterpillar reproduce`: the paper's numerical experiments on the reference integrator.
+
+Writes to OUT: fig4.png, fig5_<reading>.png, fig7.png, fig9.png, scale_scan.png,
+results.json and results.md (each claim of the paper beside the measured
+number, for both readings of the feedback scale).
+
+Nothing here tunes the model: the "printed" reading uses table 1 as printed;
+the "rescaled" reading multiplies sigma by config.RESCALED_FEEDBACK_SCALE, and
+the scale scan shows where that number comes from.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import analysis, config, reference
+
+MODELS = ("model_i", "model_ii", "model_iii")
+LABEL = {"model_i": "Model (i)", "model_ii": "Model (ii)", "model_iii": "Model (iii)",
+         "robot_crawling": "robot, crawling", "robot_inching": "robot, inching"}
+COLOR = {"model_i": "tab:blue", "model_ii": "tab:orange", "model_iii": "tab:green",
+         "robot_crawling": "tab:red", "robot_inching": "tab:purple"}
+TOLERANCE = 0.2  # "about X" holds when the measured value is within 20 % of X
+IN_PHASE = analysis.IN_PHASE
+
+
+@dataclass(frozen=True)
+class Plan:
+    duration: float  # s, main runs of the three models
+    sweep_duration: float  # s, each run of the p sweep and the scale scan
+    robot_duration: float
+    seeds: int
+    p_values: tuple[float, ...]
+    scales: tuple[float, ...]
+    record_dt: float = 0.05
+
+
+FULL = Plan(duration=600.0, sweep_duration=400.0, robot_duration=300.0, seeds=3,
+            p_values=(10.0, 5.0, 2.0, 1.0, 0.5, 0.2, 0.1, 0.05), scales=(1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0))
+QUICK = Plan(duration=60.0, sweep_duration=40.0, robot_duration=40.0, seeds=1,
+             p_values=(10.0, 1.0, 0.1), scales=(1.0, 5.0, 10.0), record_dt=0.1)
+
+
+def readings() -> dict[str, dict[str, Any]]:
+    return {"printed": {"feedback": "printed"},
+            "rescaled": {"feedback": "rescaled", "feedback_scale": config.RESCALED_FEEDBACK_SCALE}}
+
+
+# --------------------------------------------------------------------------- runs
+
+def _summaries(traj) -> list[dict[str, Any]]:
+    out = []
+    for r in range(len(traj.configs)):
+        s = analysis.summarize_trajectory(traj, r)
+        # convergence: the lag averaged over the third quarter vs over the last quarter
+        t = traj.t
+        q3 = (t >= 0.5 * t[-1]) & (t < 0.75 * t[-1])
+        lag_q3 = float(analysis.phase_lag_series(traj.theta[r][q3]).mean())
+        s["phase_lag_q3_rad"] = lag_q3
+        s["drift_rad"] = abs(s["phase_lag_rad"] - lag_q3)
+        out.append(s)
+    return out
+
+
+def _aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    lags = np.array([r["phase_lag_rad"] for r in runs])
+    speeds = np.array([r["speed_cm_s"] for r in runs])
+    pairs = np.array([r["pair_lags_rad"] for r in runs])
+    return {
+        "phase_lag_rad": float(lags.mean()), "phase_lag_spread_rad": float(np.ptp(lags)),
+        "speed_cm_s": float(speeds.mean()), "speed_spread_cm_s": float(np.ptp(speeds)),
+        "drift_rad": float(max(r["drift_rad"] for r in runs)),
+        "pair_lags_rad": [float(v) for v in pairs.mean(axis=0)],
+        "gaits": sorted({r["gait"] for r in runs}),
+        "distance_cm": float(np.mean([r["distance_cm"] for r in runs])),
+        "seeds": len(runs),
+    }
+
+
+def run_models(plan: Plan, reading: dict[str, Any], progress: bool):
+    cfgs = [config.load(m, {**reading, "seed": s, "duration": plan.duration})
+            for m in MODELS for s in range(plan.seeds)]
+    traj = reference.simulate(cfgs, record_dt=plan.record_dt, progress=progress)
+    runs = _summaries(traj)
+    per_model = {m: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, m in enumerate(MODELS)}
+    return traj, per_model
+
+
+def run_sweep(plan: Plan, reading: dict[str, Any], progress: bool) -> dict[str, list[dict[str, Any]]]:
+    cfgs = [config.load(m, {**reading, "p": p, "seed": s, "duration": plan.sweep_duration})
+            for m in MODELS for p in plan.p_values for s in range(plan.seeds)]
+    traj = reference.simulate(cfgs, record_dt=1.0, progress=progress)
+    runs = _summaries(traj)
+    out: dict[str, list[dict[str, Any]]] = {}
+    i = 0
+    for m in MODELS:
+        out[m] = []
+        for p in plan.p_values:
+            agg = _aggregate(runs[i:i + plan.seeds])
+            agg["p"] = p
+            out[m].append(agg)
+            i += plan.seeds
+    return out
+
+
+def run_scale_scan(plan: Plan, progress: bool) -> dict[str, list[dict[str, Any]]]:
+    cfgs = [config.load(m, {"feedback": "rescaled", "feedback_scale": sc, "duration": plan.sweep_duration})
+            for m in MODELS for sc in plan.scales]
+    traj = reference.simulate(cfgs, record_dt=1.0, progress=progress)
+    runs = _summaries(traj)
+    out = {}
+    for i, m in enumerate(MODELS):
+        out[m] = [{"scale": sc, **_aggregate([runs[i * len(plan.scales) + j]])} for j, sc in enumerate(plan.scales)]
+    return out
+
+
+def run_robot(plan: Plan, reading: dict[str, Any], progress: bool):
+    names = ("robot_crawling", "robot_inching")
+    cfgs = [config.load(n, {**reading, "seed": s, "duration": plan.robot_duration})
+            for n in names for s in range(plan.seeds)]
+    traj = reference.simulate(cfgs, record_dt=plan.record_dt, progress=progress)
+    runs = _summaries(traj)
+    return traj, {n: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, n in enumerate(names)}
+
+
+# --------------------------------------------------------------------------- claims
+
+def _about(value: float, target: float) -> bool:
+    return abs(value - target) <= TOLERANCE * abs(target)
+
+
+def _legless_pairs(name: str) -> list[int]:
+    alpha = config.load(name).alphas()
+    return [k for k in range(len(alpha) - 2) if alpha[k] == 0 and alpha[k + 1] == 0]
+
+
+def claims(res: dict[str, Any]) -> list[dict[str, Any]]:
+    rows = []
+    for rd, r in res["readings"].items():
+        m = r["models"]
+        v = {k: m[k]["speed_cm_s"] for k in MODELS}
+        rows.append({
+            "reading": rd, "claim": "Model (iii) fastest, Model (i) slowest (fig. 4a)",
+            "paper": "v(iii) > v(ii) > v(i)",
+            "measured": "v = " + ", ".join(f"{v[k]:.3f}" for k in MODELS) + " cm/s (i, ii, iii)",
+            "holds": v["model_iii"] > v["model_ii"] > v["model_i"]})
+        for k, target, txt in (("model_i", 2 * math.pi, "about 2 pi"), ("model_ii", 2 * math.pi, "about 2 pi"),
+                               ("model_iii", math.pi, "about pi")):
+            lag = m[k]["phase_lag_rad"]
+            rows.append({
+                "reading": rd, "claim": f"{LABEL[k]}: rear-to-front phase shift {txt} (sec. 2.5)",
+                "paper": f"{target:.2f} rad", "measured": f"{lag:.2f} rad ({lag / math.pi:.2f} pi)",
+                "holds": _about(lag, target)})
+        for k in ("model_ii", "model_iii"):
+            pairs = _legless_pairs(k)
+            worst = max(abs(m[k]["pair_lags_rad"][j]) for j in pairs)
+            legged = [j for j in range(len(m[k]["pair_lags_rad"])) if j not in pairs]
+            mean_legged = float(np.mean([abs(m[k]["pair_lags_rad"][j]) for j in legged]))
+            rows.append({
+                "reading": rd, "claim": f"{LABEL[k]}: neighbours without legs nearly in phase (fig. 5)",
+                "paper": f"|lag| small (< {IN_PHASE} rad)",
+                "measured": f"max |lag| {worst:.2f} rad over pairs {pairs}; mean |lag| elsewhere {mean_legged:.2f}",
+                "holds": worst < IN_PHASE})
+        sw = r["sweep"]
+        gaps = [sw["model_ii"][i]["phase_lag_rad"] - sw["model_iii"][i]["phase_lag_rad"] for i in range(len(sw["model_ii"]))]
+        ps = [row["p"] for row in sw["model_ii"]]
+        rows.append({
+            "reading": rd, "claim": "(ii)/(iii) difference disappears as p decreases (fig. 9)",
+            "paper": "gap(p small) ~ 0",
+            "measured": "gap " + ", ".join(f"{g:.2f}@p={p:g}" for g, p in zip(gaps, ps)) + " rad",
+            "holds": abs(gaps[-1]) < 0.25 * abs(gaps[0]) and abs(gaps[0]) > 0.3})
+        rob = r["robot"]
+        both = all(rob[n]["speed_cm_s"] > 0 and rob[n]["phase_lag_rad"] > 0 for n in rob)
+        rows.append({
+            "reading": rd, "claim": "robot crawls and inches forward with an anterograde wave (fig. 7)",
+            "paper": "both move forward, rear leads",
+            "measured": "; ".join(f"{n.split('_')[1]} v={rob[n]['speed_cm_s']:.3f} cm/s lag={rob[n]['phase_lag_rad']:.2f} rad"
+                                  for n in rob),
+            "holds": both})
+        rows.append({
+            "reading": rd, "claim": "robot: crawling faster than inching (sec. 3.2, a hardware effect per sec. 4)",
+            "paper": "v(crawl) > v(inch)",
+            "measured": f"{rob['robot_crawling']['speed_cm_s']:.3f} vs {rob['robot_inching']['speed_cm_s']:.3f} cm/s",
+            "holds": rob["robot_crawling"]["speed_cm_s"] > rob["robot_inching"]["speed_cm_s"]})
+    return rows
+
+
+def smallest_passing_scale(scan: dict[str, list[dict[str, Any]]]) -> float | None:
+    targets = {"model_i": 2 * math.pi, "model_ii": 2 * math.pi, "model_iii": math.pi}
+    for j, row in enumerate(scan["model_i"]):
+        if all(_about(scan[m][j]["phase_lag_rad"], targets[m]) for m in MODELS):
+            return row["scale"]
+    return None
+
+
+# --------------------------------------------------------------------------- figures
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig4(trajs: dict[str, Any], seeds: int, path: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(2, len(trajs), figsize=(5.5 * len(trajs), 7), squeeze=False, sharex=True)
+    for col, (rd, traj) in enumerate(trajs.items()):
+        for i, m in enumerate(MODELS):
+            r = i * seeds
+            com = traj.x[r].mean(axis=-1)
+            ax[0, col].plot(traj.t, com - com[0], color=COLOR[m], label=LABEL[m])
+            ax[1, col].plot(traj.t, analysis.phase_lag_series(traj.theta[r]), color=COLOR[m], lw=0.8, label=LABEL[m])
+        ax[0, col].set_title(f"({'ab'[col]}) {rd} reading: cumulative distance")
+        ax[0, col].set_ylabel("distance travelled (cm)")
+        ax[1, col].set_ylabel("rear-to-front phase difference (rad)")
+        ax[1, col].set_xlabel("time (s)")
+        for target, txt in ((2 * math.pi, "2π"), (math.pi, "π")):
+            ax[1, col].axhline(target, color="grey", ls=":", lw=0.8)
+            ax[1, col].text(traj.t[-1], target, txt, va="bottom", ha="right", color="grey")
+        ax[0, col].legend(loc="upper left")
+    fig.suptitle("Figure 4: distance travelled and front-rear phase difference (seed 0)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig5(traj, seeds: int, reading: str, path: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(len(MODELS), 2, figsize=(12, 3.4 * len(MODELS)), squeeze=False,
+                           gridspec_kw={"width_ratios": [1.2, 1]})
+    t = traj.t
+    window = t >= t[-1] - 10.0
+    for i, m in enumerate(MODELS):
+        r = i * seeds
+        th = traj.theta[r][window]
+        K = th.shape[1]
+        a = ax[i, 0]
+        img = a.imshow(th.T, aspect="auto", origin="lower", cmap="twilight", vmin=0, vmax=2 * math.pi,
+                       extent=[t[window][0], t[window][-1], -0.5, K - 0.5], interpolation="nearest")
+        a.set_ylabel("oscillator k (0 = tail)")
+        a.set_title(f"{LABEL[m]}: phase of every oscillator, last 10 s")
+        fig.colorbar(img, ax=a, label="θ (rad)")
+        if i == len(MODELS) - 1:
+            a.set_xlabel("time (s)")
+        # snapshots of the last full cycle of oscillator 0
+        b = ax[i, 1]
+        alpha = traj.alpha[r]
+        cfg = traj.configs[r]
+        th0 = np.unwrap(traj.theta[r][:, 0])
+        end = len(t) - 1
+        start = int(np.searchsorted(th0, th0[end] - 2 * math.pi))
+        idx = np.linspace(start, end, 9).astype(int)
+        for row, j in enumerate(idx):
+            x = traj.x[r][j]
+            y = -row
+            mu = alpha * analysis_mean_length(x)
+            grip = (alpha > 0) & (mu >= alpha * cfg.L_bar * (1 - cfg.A))
+            b.plot(x, np.full_like(x, y), "-", color="0.6", lw=1)
+            b.plot(x, np.full_like(x, y), "o", mfc="tab:green", mec="k", ms=5)
+            for xi in x[grip]:
+                b.plot([xi, xi], [y - 0.35, y + 0.35], "-", color="tab:red", lw=1.5)
+            b.plot(x[-1], y, marker=">", color="saddlebrown", ms=8)
+            b.text(x[0] - 0.15, y, f"{t[j] - t[idx[0]]:.2f}s", ha="right", va="center", fontsize=7)
+        b.set_yticks([])
+        b.set_xlabel("x (cm)")
+        b.set_title(f"{LABEL[m]}: one cycle (red: gripping legs, > head)")
+    fig.suptitle(f"Figure 5 ({reading} reading, seed 0)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def analysis_mean_length(x: np.ndarray) -> np.ndarray:
+    from plant_sim.chain import lengths, mean_adjacent_length
+
+    return mean_adjacent_length(lengths(x))
+
+
+def fig7(trajs: dict[str, Any], seeds: int, path: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(3, len(trajs), figsize=(5.5 * len(trajs), 9), squeeze=False, sharex=True)
+    names = ("robot_crawling", "robot_inching")
+    for col, (rd, traj) in enumerate(trajs.items()):
+        for i, n in enumerate(names):
+            r = i * seeds
+            com = traj.x[r].mean(axis=-1)
+            ax[0, col].plot(traj.t, com - com[0], color=COLOR[n], label=LABEL[n])
+            th = traj.theta[r]
+            for k in range(1, th.shape[1]):
+                ax[1 + i, col].plot(traj.t, analysis.wrap(th[:, k] - th[:, 0]), lw=0.8, label=f"θ{k} − θ0")
+            ax[1 + i, col].set_ylabel(f"{n.split('_')[1]}: phase difference (rad)")
+            ax[1 + i, col].set_ylim(-math.pi, math.pi)
+            ax[1 + i, col].legend(loc="lower left", fontsize=8)
+        ax[0, col].set_title(f"{rd} reading")
+        ax[0, col].set_ylabel("distance travelled (cm)")
+        ax[0, col].legend(loc="upper left")
+        ax[2, col].set_xlabel("time (s)")
+    fig.suptitle("Figure 7: the 4-segment robot model (eq. 3.1), crawling vs inching (seed 0)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig9(sweeps: dict[str, Any], path: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(1, len(sweeps), figsize=(5.5 * len(sweeps), 4), squeeze=False, sharey=True)
+    for col, (rd, sw) in enumerate(sweeps.items()):
+        a = ax[0, col]
+        for m in MODELS:
+            p = [row["p"] for row in sw[m]]
+            lag = np.array([row["phase_lag_rad"] for row in sw[m]])
+            spread = np.array([row["phase_lag_spread_rad"] for row in sw[m]])
+            a.errorbar(p, lag, yerr=spread / 2, marker="o", color=COLOR[m], label=LABEL[m], capsize=3)
+        a.set_xscale("log")
+        a.invert_xaxis()
+        a.set_xlabel("p (grip coefficient of legged masses)")
+        a.set_title(f"{rd} reading")
+        a.axhline(2 * math.pi, color="grey", ls=":", lw=0.8)
+        a.axhline(math.pi, color="grey", ls=":", lw=0.8)
+    ax[0, 0].set_ylabel("rear-to-front phase difference (rad)")
+    ax[0, 0].legend()
+    fig.suptitle("Figure 9: phase difference against p")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_scale(scan: dict[str, Any], chosen: float, path: Path) -> None:
+    plt = _plt()
+    fig, a = plt.subplots(figsize=(6, 4))
+    for m in MODELS:
+        sc = [row["scale"] for row in scan[m]]
+        a.plot(sc, [row["phase_lag_rad"] for row in scan[m]], "o-", color=COLOR[m], label=LABEL[m])
+    for target in (2 * math.pi, math.pi):
+        a.axhspan(target * (1 - TOLERANCE), target * (1 + TOLERANCE), color="grey", alpha=0.15)
+    a.axvline(chosen, color="k", ls="--", lw=0.8, label=f"rescaled reading (x{chosen:g})")
+    a.set_xlabel("feedback scale (sigma multiplied by)")
+    a.set_ylabel("rear-to-front phase difference (rad)")
+    a.set_title("Which feedback scale reproduces the reported phase shifts")
+    a.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------- report
+
+def markdown(res: dict[str, Any]) -> str:
+    plan = res["plan"]
+    lines = [
+        "# Reproduction of Umedachi et al. (2016): claims beside measurements",
+        "",
+        f"Runs: {plan['duration']:g} s for the models, {plan['sweep_duration']:g} s per sweep point, "
+        f"{plan['robot_duration']:g} s for the robot; {plan['seeds']} seed(s) each; figures are from seed 0. "
+        f"Phase lags are averaged over the last quarter of a run. \"About X\" holds within {TOLERANCE:.0%} of X.",
+        "",
+        "Readings: **printed** = table 1 as printed (sigma = 0.2); "
+        f"**rescaled** = sigma x {config.RESCALED_FEEDBACK_SCALE:g} (`--set feedback=rescaled`), see README.",
+        "",
+        "| reading | claim | paper | measured | reproduced |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for row in res["claims"]:
+        lines.append(f"| {row['reading']} | {row['claim']} | {row['paper']} | {row['measured']} | "
+                     f"{'yes' if row['holds'] else '**no**'} |")
+    lines += ["", "## Convergence", "",
+              "| reading | model | lag (rad) | spread over seeds | drift Q3->Q4 | speed (cm/s) | gaits |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for rd, r in res["readings"].items():
+        for m, a in {**r["models"], **r["robot"]}.items():
+            lines.append(f"| {rd} | {m} | {a['phase_lag_rad']:.3f} | {a['phase_lag_spread_rad']:.3f} | "
+                         f"{a['drift_rad']:.3f} | {a['speed_cm_s']:.4f} | {', '.join(a['gaits'])} |")
+    lines += ["", f"Converged (drift < 0.05 rad and seed spread < 0.1 rad everywhere): "
+              f"**{'yes' if res['converged'] else 'no'}**.", "",
+              "## Feedback scale scan", "",
+              "| scale | " + " | ".join(LABEL[m] for m in MODELS) + " |",
+              "| --- | " + " | ".join("---" for _ in MODELS) + " |"]
+    scan = res["scale_scan"]
+    for j, row in enumerate(scan["model_i"]):
+        lines.append(f"| {row['scale']:g} | " + " | ".join(f"{scan[m][j]['phase_lag_rad']:.2f}" for m in MODELS) + " |")
+    sps = res["smallest_passing_scale"]
+    lines += ["", "Smallest scanned scale at which all three phase-shift claims hold: "
+              f"{'none' if sps is None else f'{sps:g}'}.", "",
+              "Figures: fig4.png, fig5_printed.png, fig5_rescaled.png, fig7.png, fig9.png, scale_scan.png.", ""]
+    return "\n".join(lines)
+
+
+def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool = True) -> dict[str, Any]:
+    plan = QUICK if quick else FULL
+    if seeds:
+        plan = Plan(**{**asdict(plan), "seeds": seeds})
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    res: dict[str, Any] = {"plan": asdict(plan), "readings": {},
+                           "rescaled_feedback_scale": config.RESCALED_FEEDBACK_SCALE}
+    model_trajs, robot_trajs, sweeps = {}, {}, {}
+    for rd, reading in readings().items():
+        traj, models = run_models(plan, reading, progress)
+        rtraj, robot = run_robot(plan, reading, progress)
+        sweep = run_sweep(plan, reading, progress)
+        res["readings"][rd] = {"models": models, "robot": robot, "sweep": sweep}
+        model_trajs[rd], robot_trajs[rd], sweeps[rd] = traj, rtraj, sweep
+        fig5(traj, plan.seeds, rd, outdir / f"fig5_{rd}.png")
+    scan = run_scale_scan(plan, progress)
+    res["scale_scan"] = scan
+    res["smallest_passing_scale"] = smallest_passing_scale(scan)
+    res["claims"] = claims(res)
+    res["converged"] = all(a["drift_rad"] < 0.05 and a["phase_lag_spread_rad"] < 0.1
+                           for r in res["readings"].values() for a in {**r["models"], **r["robot"]}.values())
+    res["wall_time_s"] = time.perf_counter() - t0
+    fig4(model_trajs, plan.seeds, outdir / "fig4.png")
+    fig7(robot_trajs, plan.seeds, outdir / "fig7.png")
+    fig9(sweeps, outdir / "fig9.png")
+    fig_scale(scan, config.RESCALED_FEEDBACK_SCALE, outdir / "scale_scan.png")
+    (outdir / "results.json").write_text(json.dumps(res, indent=1))
+    (outdir / "results.md").write_text(markdown(res))
+    print(markdown(res))
+    print(f"wrote {outdir}/ in {res['wall_time_s']:.1f} s")
+    return res

@@ -1,0 +1,10 @@
+# State of the whole chain, published by the plant each control tick.
+std_msgs/Header header
+uint64 tick
+float64[] position              # x_i, mass positions (cm), i = 0..N-1, index N-1 is the head
+float64[] velocity              # xdot_i (cm/s)
+float64[] alpha                 # grip coefficient alpha_i (eq. 2.5)
+float64[] friction_coefficient  # mu_i = alpha_i * l~_i (eq. 2.5)
+float64[] friction_force        # s_i = mu_i * xdot_i (eq. 2.4)
+float64[] length                # actual RTS lengths l_{k}, k = 0..N-2 (cm)
+float64[] resting_length        # commanded resting lengths L_{k} (cm)
