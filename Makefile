@@ -75,14 +75,17 @@ $(STAMP_MSGS): $(STAMP_REQ) $(MSGS_SRC)
 	    $(VPY) -c "import caterpillar_msgs.msg, caterpillar_msgs.srv; print('caterpillar_msgs installed in $(VENV)')"
 	touch $@
 
-# The ament_python packages, editable (no build isolation: the venv's setuptools is used;
+# The ament_python packages, editable in compat mode: a .pth path entry per package
+# folder, so the repository's top-level folders of the same names (no __init__.py)
+# cannot shadow the real packages as namespace packages when run from the root
+# (no build isolation: the venv's setuptools is used;
 # no deps: requirements.txt is the one list of dependencies). Editable wheels carry no
 # data_files, so install_data_files.py copies them (ament index markers, package.xml,
 # configs) into .venv/share, as colcon would.
 $(STAMP_EDIT): $(STAMP_REQ) $(PY_PKG_FILES) scripts/install_data_files.py
 	@missing="$(filter-out $(PY_PKGS_HERE),$(PY_PKGS))"; \
 	 if [ -n "$$missing" ]; then echo "warning: no setup.py yet in: $$missing"; fi
-	$(if $(PY_PKGS_HERE),$(VPY) -m pip install --quiet --no-deps --no-build-isolation $(addprefix -e ./,$(PY_PKGS_HERE)) 2>&1 | { grep -v "$(PIP_NOISE)" || true; })
+	$(if $(PY_PKGS_HERE),$(VPY) -m pip install --quiet --no-deps --no-build-isolation --config-settings editable_mode=compat $(addprefix -e ./,$(PY_PKGS_HERE)) 2>&1 | { grep -v "$(PIP_NOISE)" || true; })
 	$(if $(PY_PKGS_HERE),$(VPY) scripts/install_data_files.py $(PY_PKGS_HERE))
 	touch $@
 

@@ -153,3 +153,20 @@ def test_layouts():
         layouts.leg_pattern("robot_inching", 12)
     with pytest.raises(ParameterError, match="segments"):
         layouts.leg_pattern("model_i", 1)
+
+
+@pytest.mark.parametrize("integrator", chain.INTEGRATORS)
+def test_the_fast_kernel_equals_the_literal_transcription(integrator):
+    rng = np.random.default_rng(7)
+    alpha = np.array([layouts.alpha_for(m, 12, p) for m, p in (("model_i", 10.0), ("model_iii", 0.5))])
+    p = chain.ChainParams(alpha=tuple(alpha[0]), integrator=integrator)
+    kernel = chain.ChainKernel.from_params(p)
+    state = chain.ChainState(x=np.cumsum(rng.uniform(0.3, 0.5, (2, 12)), axis=-1), v=rng.normal(0, 0.3, (2, 12)))
+    literal, fast = state, state
+    for _ in range(50):
+        L = rng.uniform(0.2, 0.5, (2, 11))
+        literal = chain.advance(literal, L, p, 10, alpha=alpha)
+        fast = kernel.advance(fast, L, alpha, 10)
+    np.testing.assert_allclose(fast.x, literal.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.v, literal.v, rtol=0, atol=1e-11)
+    assert fast.t == pytest.approx(literal.t)

@@ -57,16 +57,20 @@ def test_speed_ordering_of_the_three_models():
 
 
 def test_summary_of_a_known_trajectory():
-    # Hand-made samples: the centre of mass moves 1 cm/s, the wave is a fixed 0.3 rad per pair.
+    # Hand-made samples: the centre of mass moves 1 cm/s, the wave is a fixed 0.5 rad per pair.
     t = np.linspace(0, 10, 101)
     x = t[:, None] + np.arange(4)[None, :]
-    theta = np.mod(3.0 * t[:, None] - 0.3 * np.arange(3)[None, :] + 2.0, 2 * math.pi)
-    s = analysis.summarize(t, x, theta, np.array([1.0, 1.0, 1.0, 0.0]))
+    theta = np.mod(3.0 * t[:, None] - 0.5 * np.arange(3)[None, :] + 2.0, 2 * math.pi)
+    s = analysis.summarize(t, x, theta)
     assert s["distance_cm"] == pytest.approx(10.0)
     assert s["speed_cm_s"] == pytest.approx(1.0)
-    assert s["phase_lag_rad"] == pytest.approx(0.6)
-    assert s["pair_lags_rad"] == pytest.approx([0.3, 0.3])
-    assert s["gait"] == "crawling"
+    assert s["phase_lag_rad"] == pytest.approx(1.0)
+    assert s["pair_lags_rad"] == pytest.approx([0.5, 0.5])
+    assert s["gait"] == "crawling"  # 0.5 rad per pair >= 0.15 pi
+    assert analysis.classify(1.0, np.array([0.4, 0.5])) == "inching"
+    assert analysis.classify(1.0, np.array([0.5, 0.5])) == "crawling"
+    assert analysis.classify(1.0, np.array([-0.5, 0.1])) == "retrograde"
+    assert analysis.classify(0.0, np.array([0.5, 0.5])) == "stalled"
 
 
 def _caterpillar(*args, check=True):

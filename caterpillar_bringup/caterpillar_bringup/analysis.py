@@ -12,13 +12,19 @@ pair_lags_rad  per neighbouring pair (k, k+1), wrap(theta_k - theta_{k+1}) to
                (-pi, pi], averaged over the last quarter; positive when the
                rear oscillator leads (an anterograde wave; mass N-1 is the head).
 phase_lag_rad  the sum of pair_lags_rad: the accumulated rear-to-front lag.
-gait           "stalled"  if |speed| < STALL_SPEED;
-               "inching"  if the oscillators without sensory feedback
-                          (legless rear masses) in the middle of the body are
-                          nearly in phase (every such pair |lag| < IN_PHASE)
-                          while the whole wave stays under 1.5 pi;
-               "crawling" otherwise with a positive (anterograde) lag;
-               "retrograde" if the lag is negative.
+gait           "stalled"    if |speed| < STALL_SPEED;
+               "retrograde" if the accumulated lag is negative (front leads);
+               "crawling"   if the lag is spread along the body: a mean lag per
+                            neighbouring pair of at least CRAWL_LAG_PER_PAIR
+                            (0.15 pi, i.e. 1.5 pi over the 10 pairs of the
+                            12-mass model, half-way between the paper's
+                            "approx. 2 pi" for crawling and "approx. pi" for
+                            inching, section 2.5);
+               "inching"    otherwise (a shorter, steeper wave).
+               The paper's other mark of inching, legless middle segments
+               nearly in phase, is reported separately (`reproduce`): in this
+               model those segments keep a lag gradient, so it cannot tell
+               the gaits apart.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from typing import Any
 import numpy as np
 
 STALL_SPEED = 1e-3  # cm/s
+CRAWL_LAG_PER_PAIR = 0.15 * math.pi  # rad
 IN_PHASE = 0.35  # rad: a pair this close counts as "nearly in phase"
 
 
@@ -50,23 +57,19 @@ def last_quarter(t: np.ndarray) -> np.ndarray:
     return t >= t[0] + 0.75 * (t[-1] - t[0])
 
 
-def classify(speed: float, lags: np.ndarray, alpha: np.ndarray) -> str:
-    total = float(np.sum(lags))
+def classify(speed: float, lags: np.ndarray) -> str:
+    """Gait class from the speed and the per-pair lags (see the module docstring)."""
     if abs(speed) < STALL_SPEED:
         return "stalled"
+    total = float(np.sum(lags))
     if total < 0:
         return "retrograde"
-    n = len(alpha)
-    # Pairs (k, k+1) in the middle third of the body whose two oscillators both lack feedback.
-    middle = [k for k in range(len(lags)) if n / 3 <= k + 1 <= 2 * n / 3 and alpha[k] == 0 and alpha[k + 1] == 0]
-    if middle and all(abs(lags[k]) < IN_PHASE for k in middle) and total < 1.5 * math.pi:
-        return "inching"
-    return "crawling"
+    return "crawling" if total >= CRAWL_LAG_PER_PAIR * len(lags) else "inching"
 
 
-def summarize(t: np.ndarray, x: np.ndarray, theta: np.ndarray, alpha: np.ndarray,
+def summarize(t: np.ndarray, x: np.ndarray, theta: np.ndarray,
               final_x: np.ndarray | None = None, final_theta: np.ndarray | None = None) -> dict[str, Any]:
-    """Summary of one run: t (T,), x (T, N), theta (T, K), alpha (N,)."""
+    """Summary of one run: t (T,), x (T, N), theta (T, K)."""
     t = np.asarray(t, dtype=float)
     com = x.mean(axis=-1)
     half = t >= t[0] + 0.5 * (t[-1] - t[0])
@@ -80,7 +83,7 @@ def summarize(t: np.ndarray, x: np.ndarray, theta: np.ndarray, alpha: np.ndarray
         "distance_cm": float(com[-1] - com[0]),
         "speed_cm_s": speed,
         "phase_lag_rad": float(lags.sum()),
-        "gait": classify(speed, lags, np.asarray(alpha)),
+        "gait": classify(speed, lags),
         "pair_lags_rad": [float(v) for v in lags],
         "duration_s": float(t[-1] - t[0]),
         "final_positions": [float(v) for v in fx],
@@ -89,4 +92,4 @@ def summarize(t: np.ndarray, x: np.ndarray, theta: np.ndarray, alpha: np.ndarray
 
 
 def summarize_trajectory(traj, r: int = 0) -> dict[str, Any]:
-    return summarize(traj.t, traj.x[r], traj.theta[r], traj.alpha[r], traj.final_x[r], traj.final_theta[r])
+    return summarize(traj.t, traj.x[r], traj.theta[r], traj.final_x[r], traj.final_theta[r])

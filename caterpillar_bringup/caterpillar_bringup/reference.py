@@ -93,8 +93,8 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
     op = SimpleNamespace(**{name: _stack([getattr(c.oscillator_params(), name) for c in cfgs])
                             for name in ("omega", "epsilon", "sigma", "L_bar", "A")},
                          waveform=c0.waveform)
-    cp = SimpleNamespace(**{name: _stack([getattr(c, name) for c in cfgs]) for name in ("m", "k", "c")},
-                         dt=c0.dt, integrator=c0.integrator, alpha=None)
+    body = {name: _stack([getattr(c, name) for c in cfgs]) for name in ("m", "k", "c")}
+    kernel = chain.ChainKernel(c0.segments, dt=c0.dt, integrator=c0.integrator, **body)
     alpha = np.array([c.alphas() for c in cfgs])
     theta = np.array([initial_phases(c) for c in cfgs])
     state = chain.at_rest(osc.resting_length(theta, op))
@@ -109,7 +109,7 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
         L = osc.resting_length(theta, op)
         s = chain.segment_shear(chain.shear(state.x, state.v, alpha), c0.shear_source)
         theta_next = osc.step_chain(theta, s, c0.control_dt, op)
-        state = chain.advance(state, L, cp, c0.substeps, alpha=alpha)
+        state = kernel.advance(state, L, alpha, c0.substeps)
         theta = theta_next
         if (n + 1) % every == 0:
             j = (n + 1) // every

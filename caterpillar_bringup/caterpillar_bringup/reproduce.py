@@ -168,6 +168,12 @@ def claims(res: dict[str, Any]) -> list[dict[str, Any]]:
                 "paper": f"|lag| small (< {IN_PHASE} rad)",
                 "measured": f"max |lag| {worst:.2f} rad over pairs {pairs}; mean |lag| elsewhere {mean_legged:.2f}",
                 "holds": worst < IN_PHASE})
+        g = {k: "/".join(m[k]["gaits"]) for k in MODELS}
+        rows.append({
+            "reading": rd, "claim": "the leg layout switches the gait: (ii) crawls, (iii) inches (sec. 2.5)",
+            "paper": "(ii) crawling, (iii) inching",
+            "measured": f"(i) {g['model_i']}, (ii) {g['model_ii']}, (iii) {g['model_iii']}",
+            "holds": g["model_ii"] == "crawling" and g["model_iii"] == "inching"})
         sw = r["sweep"]
         gaps = [sw["model_ii"][i]["phase_lag_rad"] - sw["model_iii"][i]["phase_lag_rad"] for i in range(len(sw["model_ii"]))]
         ps = [row["p"] for row in sw["model_ii"]]

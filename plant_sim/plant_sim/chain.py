@@ -194,6 +194,71 @@ def advance(state: ChainState, L, params: ChainParams, steps: int, alpha=None) -
     return ChainState(x=x, v=v, t=state.t + steps * h)
 
 
+class ChainKernel:
+    """The fast form of `advance`: eq. 2.1-2.5 written with constant matrices.
+
+    With D the (N-1, N) difference matrix (l = x D^T) and E the (N-1, N) map
+    from RTS lengths to the l~ of eq. 2.5 (l~ = l E),
+
+        m x'' = -k (x D^T - L) D - c (x' D^T) D - alpha * (x D^T E) * x'
+
+    which is eq. 2.1 with eq. 2.3-2.5 substituted. A step is then a handful of
+    small matrix products instead of many slicing operations, which matters
+    because numpy's per-call cost dominates on arrays this small. `advance`
+    stays the literal transcription; the tests hold the two equal.
+    k, c, m and alpha may be per-run columns (R, 1) / rows (R, N).
+    """
+
+    def __init__(self, n_masses: int, m, k, c, dt: float, integrator: str) -> None:
+        if integrator not in INTEGRATORS:
+            raise ParameterError("integrator", integrator, f"choose one of {', '.join(INTEGRATORS)}")
+        n = n_masses
+        D = np.zeros((n - 1, n))
+        D[np.arange(n - 1), np.arange(n - 1)] = -1.0
+        D[np.arange(n - 1), np.arange(1, n)] = 1.0
+        E = np.zeros((n - 1, n))
+        E[0, 0] = 1.0
+        E[n - 2, n - 1] = 1.0
+        for i in range(1, n - 1):
+            E[i - 1, i] = E[i, i] = 0.5
+        self.M = -D.T @ D  # x M = -(x D^T) D
+        self.S = D.T @ E  # x S = l~
+        self.D = D
+        self.km, self.cm, self.inv_m = k / m, c / m, 1.0 / m
+        self.dt, self.integrator = dt, integrator
+
+    @classmethod
+    def from_params(cls, params: ChainParams) -> "ChainKernel":
+        return cls(params.n_masses, params.m, params.k, params.c, params.dt, params.integrator)
+
+    def _acc(self, x, v, drive, grip):
+        return (x @ self.M) * self.km + (v @ self.M) * self.cm + drive - grip * (x @ self.S) * v
+
+    def advance(self, state: ChainState, L, alpha, steps: int) -> ChainState:
+        """Same contract as the module-level `advance`, with alpha given explicitly."""
+        drive = (np.asarray(L, dtype=float) @ self.D) * self.km  # k L D / m, constant over the tick
+        grip = np.asarray(alpha, dtype=float) * self.inv_m
+        h = self.dt
+        x, v = state.x, state.v
+        acc = self._acc
+        if self.integrator == "rk4":
+            for _ in range(steps):
+                a1 = acc(x, v, drive, grip)
+                v2 = v + 0.5 * h * a1
+                a2 = acc(x + 0.5 * h * v, v2, drive, grip)
+                v3 = v + 0.5 * h * a2
+                a3 = acc(x + 0.5 * h * v2, v3, drive, grip)
+                v4 = v + h * a3
+                a4 = acc(x + h * v3, v4, drive, grip)
+                x = x + (h / 6.0) * (v + 2.0 * (v2 + v3) + v4)
+                v = v + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
+        else:
+            for _ in range(steps):
+                v = v + h * acc(x, v, drive, grip)
+                x = x + h * v
+        return ChainState(x=x, v=v, t=state.t + steps * h)
+
+
 def centre_of_mass(x: np.ndarray) -> np.ndarray:
     return np.mean(x, axis=-1)
 

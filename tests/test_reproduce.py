@@ -1,0 +1,40 @@
+"""`caterpillar reproduce --quick`: every figure, results.json and the claims table."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from caterpillar_bringup import analysis, config, reference
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_reproduce_quick_writes_figures_json_and_table(tmp_path):
+    exe = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+    out = subprocess.run([exe, "reproduce", "--quick", "--no-progress", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr
+    for name in ("fig4.png", "fig5_printed.png", "fig5_rescaled.png", "fig7.png", "fig9.png", "scale_scan.png"):
+        data = (tmp_path / name).read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 20_000, name
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert set(res["readings"]) == {"printed", "rescaled"}
+    claims = res["claims"]
+    assert len(claims) == 2 * 10 and all(isinstance(c["holds"], bool) for c in claims)
+    table = (tmp_path / "results.md").read_text()
+    assert table.count("| printed |") >= 10 and table.count("| rescaled |") >= 10
+    # The reported number is the reference integrator's, recomputed here independently of reproduce.
+    plan = res["plan"]
+    cfg = config.load("model_iii", {"duration": plan["duration"], "seed": 0})
+    direct = analysis.summarize_trajectory(reference.simulate(cfg, record_dt=plan["record_dt"]))
+    reported = res["readings"]["printed"]["models"]["model_iii"]
+    assert reported["speed_cm_s"] == pytest.approx(direct["speed_cm_s"], rel=1e-9)
+    assert reported["phase_lag_rad"] == pytest.approx(direct["phase_lag_rad"], rel=1e-9)
+    # rescaled reading really is sigma x the documented scale
+    assert res["rescaled_feedback_scale"] == config.RESCALED_FEEDBACK_SCALE
+    assert 0 < reported["phase_lag_rad"] < 2 * math.pi
