@@ -16,5 +16,5 @@ setup(
     maintainer_email="caterpillar@example.com",
     description="Chain physics of the caterpillar model (eq. 2.1-2.5) and the plant node.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["plant_node = plant_sim.node:main"]},
 )

@@ -16,5 +16,5 @@ setup(
     maintainer_email="caterpillar@example.com",
     description="Phase oscillator with local shear feedback (eq. 2.6-2.7) and the segment node.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["segment_node = segment_controller.node:main"]},
 )

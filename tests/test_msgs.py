@@ -58,7 +58,7 @@ EXPECTED_FIELDS = {
         'position': 'sequence<double>', 'velocity': 'sequence<double>',
         'alpha': 'sequence<double>', 'friction_coefficient': 'sequence<double>',
         'friction_force': 'sequence<double>', 'length': 'sequence<double>',
-        'resting_length': 'sequence<double>',
+        'resting_length': 'sequence<double>', 'phase': 'sequence<double>',
     },
     SetGrip.Request: {'mass': 'uint32', 'alpha': 'double'},
     SetGrip.Response: {'success': 'boolean', 'message': 'string', 'previous_alpha': 'double'},
@@ -106,6 +106,7 @@ def test_body_state_round_trip():
         friction_force=[-(0.001 * i) for i in range(n)],
         length=[0.5] * (n - 1),
         resting_length=[0.4 + 0.01 * k for k in range(n - 1)],
+        phase=[0.1 * k for k in range(n - 1)],
     )
     data, back = _round_trip(msg)
     assert back == msg
@@ -113,8 +114,8 @@ def test_body_state_round_trip():
     assert list(back.position) == pos
     assert len(back.length) == len(back.resting_length) == n - 1
     assert list(back.alpha)[::3] == [1.5] * len(range(0, n, 3))
-    # the payload carries 7 sequences of doubles: at least 8 bytes per element
-    assert len(data) >= 8 * (5 * n + 2 * (n - 1))
+    # the payload carries 8 sequences of doubles: at least 8 bytes per element
+    assert len(data) >= 8 * (5 * n + 3 * (n - 1))
 
 
 def test_body_state_empty_sequences_round_trip():

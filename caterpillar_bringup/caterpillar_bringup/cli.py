@@ -13,6 +13,12 @@ from . import analysis, config, reference
 USER_ERRORS = (config.ConfigError, *config.PARAMETER_ERRORS)
 
 
+def _user_errors():
+    from .launch import LaunchError
+
+    return (*USER_ERRORS, LaunchError)
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default="model_ii",
                    help=f"one of {', '.join(config.CONFIG_NAMES)} or a path to a ROS 2 params YAML file")
@@ -55,6 +61,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_launch(args: argparse.Namespace) -> int:
+    from . import launch
+
+    cfg = load_config(args)
+    if args.domain is not None:
+        launch.validate_domain(args.domain)
+    summary = launch.run(cfg, realtime=args.realtime, domain=args.domain, respawn=args.respawn,
+                         nodes_per_process=args.nodes_per_process, input_timeout=args.input_timeout,
+                         executor=args.executor, progress=sys.stderr.isatty() and not args.json,
+                         log_dir=args.log_dir, subnet=args.subnet)
+    print_summary({"config": cfg.name, **summary}, args.json)
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from . import reproduce
 
@@ -72,6 +92,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(p)
     p.set_defaults(func=cmd_simulate)
 
+    p = sub.add_parser("launch", help="run the node graph: the plant and one process per segment")
+    _add_run_options(p)
+    p.add_argument("--realtime", action="store_true", help="wall-clock timers instead of lockstep")
+    p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232); default: a free one is picked")
+    p.add_argument("--respawn", action="store_true", help="restart a segment node that dies; the run goes on")
+    p.add_argument("--nodes-per-process", type=int, default=1, metavar="K", help="host K segment nodes per process")
+    p.add_argument("--input-timeout", type=float, default=10.0, help="seconds a lockstep node waits for an input")
+    p.add_argument("--executor", choices=("events", "single"), default="events", help="rclpy executor of the nodes")
+    p.add_argument("--log-dir", help="folder for the params file and the nodes' logs (default: a temp folder)")
+    p.add_argument("--subnet", action="store_true", help="discover beyond localhost")
+    p.set_defaults(func=cmd_launch)
+
     p = sub.add_parser("reproduce", help="reproduce the paper's figures 4, 5, 7 and 9 and its claims")
     p.add_argument("--out", required=True, help="output folder for PNGs, results.json and results.md")
     p.add_argument("--quick", action="store_true", help="short runs (well under a minute)")
@@ -85,7 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except USER_ERRORS as exc:
+    except _user_errors() as exc:
         print(f"caterpillar {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,324 @@
+"""`caterpillar launch`: the plant and N-1 segment nodes, each its own OS process.
+
+The launcher validates the config before any process starts, writes one ROS 2
+parameters file for the run, wires the chain by remapping each segment's
+relative topics (phase, shear, rear/phase, front/phase), and runs a monitor
+node in its own process that follows body/state for progress and the summary.
+Children log to files under the run's log folder; when one fails, the
+launcher prints the line that says why and names the node.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from . import analysis, reference
+from .config import ModelConfig
+
+NAMESPACE = "/caterpillar"
+MAX_DOMAIN = 232  # Fast DDS in these wheels exits on larger ids (ROS_WHEELS.md)
+
+
+class LaunchError(RuntimeError):
+    """The run failed; the message names the node and the reason."""
+
+
+def validate_domain(domain: int) -> int:
+    if not (0 <= domain <= MAX_DOMAIN):
+        raise LaunchError(f"invalid --domain {domain}: ROS_DOMAIN_ID must be 0..{MAX_DOMAIN} with this Fast DDS build")
+    return domain
+
+
+def segment_name(k: int) -> str:
+    return f"segment_{k}"
+
+
+def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
+                    expect_state_subscribers: int = 1) -> dict[str, Any]:
+    """The run's ROS 2 parameters file, one entry per node (fully qualified names)."""
+    op = cfg.oscillator_params()
+    theta0 = reference.initial_phases(cfg)
+    lockstep = clock_mode == "lockstep"
+    out: dict[str, Any] = {
+        f"{NAMESPACE}/plant": {"ros__parameters": {
+            "segments": cfg.segments, "alpha": [float(a) for a in cfg.alphas()],
+            "m": cfg.m, "k": cfg.k, "c": cfg.c, "dt": cfg.dt, "control_dt": cfg.control_dt, "L_bar": cfg.L_bar,
+            "integrator": cfg.integrator, "shear_source": cfg.shear_source, "clock_mode": clock_mode,
+            "duration": cfg.duration, "input_timeout": input_timeout,
+            "expect_state_subscribers": expect_state_subscribers,
+        }}}
+    for k in range(cfg.n_oscillators):
+        out[f"{NAMESPACE}/{segment_name(k)}"] = {"ros__parameters": {
+            "segment": k, "n_segments": cfg.n_oscillators,
+            "omega": op.omega, "epsilon": op.epsilon, "sigma": op.sigma, "L_bar": op.L_bar, "A": op.A,
+            "waveform": op.waveform, "initial_phase": float(theta0[k]), "control_dt": cfg.control_dt,
+            "clock_mode": clock_mode, "input_timeout": input_timeout, "use_sim_time": lockstep,
+        }}
+    return out
+
+
+def segment_remaps(k: int, n_oscillators: int) -> list[str]:
+    """Node-scoped remap rules that wire segment k into the chain."""
+    name = segment_name(k)
+    rules = [f"{name}:phase:={name}/phase", f"{name}:shear:={name}/shear"]
+    if k > 0:
+        rules.append(f"{name}:rear/phase:={segment_name(k - 1)}/phase")
+    if k < n_oscillators - 1:
+        rules.append(f"{name}:front/phase:={segment_name(k + 1)}/phase")
+    return rules
+
+
+def _die_with_parent() -> None:
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: no orphan if the launcher is killed
+
+
+@dataclass
+class Child:
+    name: str  # what the user reads: "plant", "segment_3" or "segments 0-3"
+    cmd: list[str]
+    log: Path
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    is_segment: bool = False
+
+    def start(self, env: dict[str, str]) -> None:
+        fh = open(self.log, "ab")
+        self.proc = subprocess.Popen(self.cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     env=env, preexec_fn=_die_with_parent)
+        fh.close()
+
+    def reason(self) -> str:
+        """The last error line the child wrote."""
+        try:
+            lines = self.log.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        for line in reversed(lines):
+            if "error" in line.lower():
+                return line.strip()
+        return lines[-1].strip() if lines else ""
+
+
+@dataclass
+class Monitor:
+    """Follows body/state in this process (its own rclpy context on the run's domain)."""
+
+    domain: int
+    every: int  # keep one sample every `every` ticks
+    samples: dict[int, Any] = field(default_factory=dict)
+    last_tick: int = -1
+    last: Any = None
+
+    def start(self) -> None:
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+
+        from caterpillar_msgs.msg import BodyState
+        from plant_sim.node import STATE_QOS
+
+        self._ctx = rclpy.Context()
+        rclpy.init(context=self._ctx, domain_id=self.domain)
+        self.node = rclpy.create_node("launcher", namespace=NAMESPACE, context=self._ctx)
+        self.node.create_subscription(BodyState, "body/state", self._on_state, STATE_QOS)
+        self._ex = EventsExecutor(context=self._ctx)
+        self._ex.add_node(self.node)
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        # spin_once in a loop: EventsExecutor.shutdown() from another thread can hang
+        while not self._stopping.is_set():
+            try:
+                self._ex.spin_once(timeout_sec=0.1)
+            except Exception:
+                if self._stopping.is_set():
+                    return
+                raise
+
+    def _on_state(self, msg) -> None:
+        if msg.tick % self.every == 0:
+            self.samples[msg.tick] = (np.array(msg.position), np.array(msg.phase))
+        if msg.tick > self.last_tick:
+            self.last_tick, self.last = msg.tick, msg
+
+    def other_nodes(self) -> list[str]:
+        return [f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()
+                if not (n == "launcher" and ns == NAMESPACE)]
+
+    def stop(self) -> None:
+        import rclpy
+
+        self._stopping.set()
+        self._thread.join(timeout=2.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self._ctx)
+
+    def summary(self, control_dt: float) -> dict[str, Any]:
+        ticks = sorted(self.samples)
+        if not ticks:
+            raise LaunchError("the monitor received no body state: nothing to summarise")
+        t = np.array(ticks) * control_dt
+        x = np.array([self.samples[n][0] for n in ticks])
+        theta = np.array([self.samples[n][1] for n in ticks])
+        final_x = np.array(self.last.position)
+        final_theta = np.array(self.last.phase)
+        return analysis.summarize(t, x, theta, final_x, final_theta)
+
+
+def pick_domain(seed: int | None = None) -> int:
+    rng = random.Random(seed if seed is not None else os.getpid() ^ int(time.time()))
+    return rng.randint(100, MAX_DOMAIN)
+
+
+def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, respawn: bool = False,
+        nodes_per_process: int = 1, input_timeout: float = 10.0, executor: str = "events",
+        progress: bool = False, log_dir: str | None = None, subnet: bool = False,
+        record_dt: float = 0.1) -> dict[str, Any]:
+    """Launch the graph, wait for the end of the run, and return the summary."""
+    clock_mode = "realtime" if realtime else "lockstep"
+    if nodes_per_process < 1:
+        raise LaunchError(f"invalid --nodes-per-process {nodes_per_process}: must be >= 1")
+    chosen = validate_domain(domain) if domain is not None else pick_domain()
+    run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-run-"))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    params_file = run_dir / "params.yaml"
+    params_file.write_text(yaml.safe_dump(node_parameters(cfg, clock_mode, input_timeout), sort_keys=False))
+
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(chosen)
+    if not subnet:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("ROS_LOG_DIR", str(run_dir))
+    env["PYTHONUNBUFFERED"] = "1"
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")
+
+    every = max(1, round(record_dt / cfg.control_dt))
+    monitor = Monitor(chosen, every)
+    monitor.start()
+    if domain is None:  # an isolated domain: nobody else there
+        time.sleep(0.3)
+        for _ in range(5):
+            if not monitor.other_nodes():
+                break
+            monitor.stop()
+            chosen = pick_domain()
+            env["ROS_DOMAIN_ID"] = str(chosen)
+            monitor = Monitor(chosen, every)
+            monitor.start()
+            time.sleep(0.3)
+
+    ros = ["--ros-args", "-r", f"__ns:={NAMESPACE}", "--params-file", str(params_file)]
+    py = sys.executable
+    children = [Child("plant", [py, "-m", "plant_sim.node", "--executor", executor] + ros,
+                      run_dir / "plant.log")]
+    K = cfg.n_oscillators
+    for start in range(0, K, nodes_per_process):
+        group = list(range(start, min(K, start + nodes_per_process)))
+        remaps = []
+        for k in group:
+            for rule in segment_remaps(k, K):
+                remaps += ["-r", rule]
+        name = segment_name(group[0]) if len(group) == 1 else f"segments {group[0]}-{group[-1]}"
+        children.append(Child(name, [py, "-m", "segment_controller.node", "--executor", executor,
+                                     "--index", ",".join(map(str, group))] + ros + remaps,
+                              run_dir / f"{name.replace(' ', '_')}.log", is_segment=True))
+
+    interrupted = False
+    old_handler = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    bar = None
+    try:
+        for ch in children:
+            ch.start(env)
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=round(cfg.duration / cfg.control_dt), unit="tick", desc="launch", leave=False)
+        t_wall0 = None
+        while True:
+            plant = children[0].proc
+            code = plant.poll()
+            if code is not None:
+                if code != 0:
+                    raise LaunchError(f"node /caterpillar/plant exited with status {code}: {children[0].reason()}")
+                break
+            for ch in children[1:]:
+                c = ch.proc.poll()
+                if c is None:
+                    continue
+                if respawn and ch.restarts < 5:
+                    ch.restarts += 1
+                    print(f"caterpillar launch: {ch.name} exited with status {c}; respawning", file=sys.stderr)
+                    resume = ["-p", "resume:=true"]
+                    ch.cmd = ch.cmd + resume if "resume:=true" not in ch.cmd else ch.cmd
+                    ch.start(env)
+                    continue
+                raise LaunchError(f"node {NAMESPACE}/{ch.name} exited with status {c}: {ch.reason()}")
+            if bar is not None and monitor.last_tick >= 0:
+                if t_wall0 is None:
+                    t_wall0 = time.monotonic()
+                bar.n = monitor.last_tick
+                sim_t = monitor.last_tick * cfg.control_dt
+                wall = max(1e-9, time.monotonic() - t_wall0)
+                bar.set_postfix_str(f"t={sim_t:.1f}s rtf={sim_t / wall:.1f}", refresh=True)
+            time.sleep(0.05)
+        # the plant finished: wait for its last state to arrive here
+        n_ticks = round(cfg.duration / cfg.control_dt)
+        deadline = time.monotonic() + 5.0
+        while monitor.last_tick < n_ticks and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if monitor.last_tick < n_ticks:
+            raise LaunchError(f"the monitor saw tick {monitor.last_tick} of {n_ticks}: the last body state was lost")
+        summary = monitor.summary(cfg.control_dt)
+        summary["domain_id"] = chosen
+        summary["log_dir"] = str(run_dir)
+        return summary
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+        _stop(children, interrupted)
+        monitor.stop()
+        signal.signal(signal.SIGTERM, old_handler)
+
+
+def _sigterm_as_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt()
+
+
+def _stop(children: list[Child], interrupted: bool) -> None:
+    """SIGINT every child, then SIGTERM, then SIGKILL: nothing is left running."""
+    live = [c.proc for c in children if c.proc is not None and c.proc.poll() is None]
+    for p in live:
+        p.send_signal(signal.SIGINT)
+    for sig, wait in ((None, 5.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        if sig is not None:
+            for p in live:
+                if p.poll() is None:
+                    p.send_signal(sig)
+        deadline = time.monotonic() + wait
+        for p in live:
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        if all(p.poll() is not None for p in live):
+            return

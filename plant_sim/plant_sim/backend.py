@@ -1,0 +1,118 @@
+"""The plant's hardware interface, in the manner of ros2_control.
+
+The plant node drives one backend through a read/write cycle and does not know
+which one it is:
+
+    backend.start(L0)        initial resting lengths (the chain starts at rest on them)
+    backend.write(L)         command resting lengths, held until the next write
+    backend.update(dt)       let dt seconds of the body pass (simulate, or wait for the robot)
+    backend.read()           sensed shear per segment and the body state
+
+`SimulatedChain` is the chain of eq. 2.1-2.5 (plant_sim.chain). A serial
+bridge to the robot's motor driver implements the same protocol.
+Pure numpy, no ROS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from . import chain
+from .errors import ParameterError
+
+
+@dataclass
+class BodyReading:
+    """What a backend reports after an update; arrays are 1-D."""
+
+    t: float
+    segment_shear: np.ndarray  # (N-1,) the shear each segment senses
+    position: np.ndarray  # (N,)
+    velocity: np.ndarray
+    alpha: np.ndarray
+    friction_coefficient: np.ndarray
+    friction_force: np.ndarray
+    length: np.ndarray  # (N-1,)
+    resting_length: np.ndarray
+
+
+class PlantBackend(Protocol):
+    n_masses: int
+
+    def start(self, resting_lengths: np.ndarray) -> None: ...
+    def write(self, resting_lengths: np.ndarray) -> None: ...
+    def update(self, dt: float) -> None: ...
+    def read(self) -> BodyReading: ...
+    def set_alpha(self, mass: int, alpha: float) -> float: ...
+    def close(self) -> None: ...
+
+
+class SimulatedChain:
+    """The simulated body. Arithmetic is that of the reference integrator on one run."""
+
+    def __init__(self, params: chain.ChainParams, shear_source: str = "rear") -> None:
+        chain.segment_shear(np.zeros(params.n_masses), shear_source)  # validates the name
+        self.params = params
+        self.shear_source = shear_source
+        self.n_masses = params.n_masses
+        self.kernel = chain.ChainKernel.from_params(params)
+        self.substeps_per_second = 1.0 / params.dt
+        self.alpha = np.asarray(params.alpha, dtype=float)[None, :]
+        self.state: chain.ChainState | None = None
+        self.L = np.zeros((1, self.n_masses - 1))
+
+    def start(self, resting_lengths) -> None:
+        self.L = self._lengths(resting_lengths)
+        self.state = chain.at_rest(self.L)
+
+    def write(self, resting_lengths) -> None:
+        self.L = self._lengths(resting_lengths)
+
+    def update(self, dt: float) -> None:
+        steps = dt * self.substeps_per_second
+        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            raise ParameterError("control_dt", dt, f"must be a whole multiple of the physics step {self.params.dt}")
+        self.state = self.kernel.advance(self._state(), self.L, self.alpha, round(steps))
+
+    def read(self) -> BodyReading:
+        st = self._state()
+        mu = chain.friction_coefficient(st.x, self.alpha)
+        s = mu * st.v
+        return BodyReading(
+            t=st.t,
+            segment_shear=chain.segment_shear(s, self.shear_source)[0],
+            position=st.x[0], velocity=st.v[0], alpha=self.alpha[0].copy(),
+            friction_coefficient=mu[0], friction_force=s[0],
+            length=chain.lengths(st.x)[0], resting_length=self.L[0].copy(),
+        )
+
+    def set_alpha(self, mass: int, alpha: float) -> float:
+        if not (0 <= mass < self.n_masses):
+            raise ParameterError("mass", mass, f"must be 0..{self.n_masses - 1}")
+        if not (np.isfinite(alpha) and alpha >= 0):
+            raise ParameterError("alpha", alpha, "a grip coefficient must be finite and >= 0")
+        previous = float(self.alpha[0, mass])
+        new = self.params.with_alpha(tuple(self.alpha[0, :mass]) + (alpha,) + tuple(self.alpha[0, mass + 1:]))
+        self.params = new  # re-validates the step bound for the new grip
+        self.alpha = self.alpha.copy()
+        self.alpha[0, mass] = alpha
+        return previous
+
+    def close(self) -> None:
+        pass
+
+    def _state(self) -> chain.ChainState:
+        if self.state is None:
+            raise RuntimeError("backend not started: call start(resting_lengths) first")
+        return self.state
+
+    def _lengths(self, L) -> np.ndarray:
+        arr = np.asarray(L, dtype=float).reshape(1, -1)
+        if arr.shape[1] != self.n_masses - 1:
+            raise ParameterError("resting_lengths", list(arr[0]), f"need {self.n_masses - 1} values")
+        if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            raise ParameterError("resting_lengths", list(arr[0]), "must be finite and > 0")
+        return arr

@@ -1,0 +1,378 @@
+"""The plant node: the body, behind a backend (plant_sim.backend), on the ROS graph.
+
+    subscribes  segment_<k>/phase   caterpillar_msgs/SegmentPhase    k = 0..N-2 (resting lengths)
+    publishes   segment_<k>/shear   caterpillar_msgs/SegmentShear    each segment's own sensed shear
+                body/state          caterpillar_msgs/BodyState       every tick
+                body/markers        visualization_msgs/MarkerArray   every `markers_every` ticks
+                /clock              rosgraph_msgs/Clock              lockstep: the simulated time
+                /diagnostics        diagnostic_msgs/DiagnosticArray  realtime: late and missed ticks
+    service     set_grip            caterpillar_msgs/SetGrip         change a mass's alpha while running
+    parameter   alpha               the whole grip layout (also settable while running)
+
+Lockstep (default): the plant owns simulated time. It waits until the graph has
+discovered itself, then at tick n, once every segment's phase for tick n is in,
+publishes the body state of tick n, integrates [t_n, t_{n+1}] with the resting
+lengths L(theta(n)) held, and publishes the shears and the clock of tick n+1.
+At `duration` it publishes the last state and exits 0. A phase missing for
+longer than `input_timeout` is reported (which topic, which tick): exit 3.
+
+Realtime: a wall-clock timer at 1 / control_dt; the latest resting lengths are
+used; late and missed ticks are counted and published.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from caterpillar_msgs.msg import BodyState, SegmentPhase, SegmentShear
+from caterpillar_msgs.srv import SetGrip
+
+from . import chain
+from .backend import BodyReading, SimulatedChain
+from .errors import ParameterError
+
+EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+EXIT_TIMEOUT, EXIT_DISCOVERY = 3, 4
+
+
+class RunComplete(Exception):
+    pass
+
+
+class PlantFailure(RuntimeError):
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def stamp(t: float) -> Time:
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class PlantNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("plant", **kwargs)
+        self.declare_parameter("segments", 12)
+        self.declare_parameter("alpha", [10.0, 0.0, 0.0, 10.0, 10.0, 10.0, 10.0, 0.0, 0.0, 10.0, 10.0, 0.0])
+        for name, default in (("m", 0.3), ("k", 100.0), ("c", 1.0), ("dt", 0.001), ("control_dt", 0.01),
+                              ("L_bar", 0.5), ("duration", 0.0), ("input_timeout", 10.0),
+                              ("discovery_timeout", 30.0)):
+            self.declare_parameter(name, default)
+        self.declare_parameter("integrator", "rk4")
+        self.declare_parameter("shear_source", "rear")
+        self.declare_parameter("clock_mode", "lockstep")
+        self.declare_parameter("markers_every", 10)
+        self.declare_parameter("expect_state_subscribers", 0)
+
+        g = self._get
+        n = int(g("segments"))
+        alpha = [float(a) for a in g("alpha")]
+        if len(alpha) != n:
+            raise ParameterError("alpha", alpha, f"has {len(alpha)} entries but segments = {n} masses")
+        params = chain.ChainParams(alpha=tuple(alpha), m=float(g("m")), k=float(g("k")), c=float(g("c")),
+                                   dt=float(g("dt")), integrator=g("integrator"),
+                                   max_length=2.0 * float(g("L_bar")))
+        self.backend = SimulatedChain(params, g("shear_source"))
+        self.n = n
+        self.K = n - 1
+        self.dt = float(g("control_dt"))
+        self.mode = g("clock_mode")
+        if self.mode not in ("lockstep", "realtime"):
+            raise ParameterError("clock_mode", self.mode, "choose one of lockstep, realtime")
+        duration = float(g("duration"))
+        self.n_ticks = round(duration / self.dt) if duration > 0 else 0
+        self.timeout = float(g("input_timeout"))
+        self.discovery_timeout = float(g("discovery_timeout"))
+        self.markers_every = max(1, int(g("markers_every")))
+        self.expect_state_subs = int(g("expect_state_subscribers"))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.shear_pubs = [self.create_publisher(SegmentShear, f"segment_{k}/shear", EXCHANGE_QOS)
+                           for k in range(self.K)]
+        self.phase_subs = [self.create_subscription(SegmentPhase, f"segment_{k}/phase",
+                                                    lambda m, k=k: self._on_phase(m, k), EXCHANGE_QOS)
+                           for k in range(self.K)]
+        self.state_pub = self.create_publisher(BodyState, "body/state", STATE_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, "body/markers", 10)
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.mode == "lockstep" else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_service(SetGrip, "set_grip", self._on_set_grip)
+
+        self.tick = 0
+        self.started = False
+        self.ready = False
+        self.phases: dict[int, dict[int, tuple[float, float]]] = {}
+        self.latest: dict[int, tuple[float, float]] = {}
+        self.rejected = 0
+        self.t_start = time.monotonic()
+        self.last_progress = time.monotonic()
+        self.rt = {"late": 0, "missed": 0, "jitter": [], "t0": None, "last_index": 0}
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.05, self._watch, clock=steady)
+        if self.mode == "realtime":
+            self.create_timer(self.dt, self._realtime_tick, clock=steady)
+            self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+
+    def _get(self, name):
+        return self.get_parameter(name).value
+
+    # ------------------------------------------------------------------ graph
+    def missing_peers(self) -> list[str]:
+        missing = [p.topic_name + " (no subscriber)" for p in self.shear_pubs if p.get_subscription_count() < 1]
+        missing += [s.topic_name + " (no publisher)" for s in self.phase_subs if s.get_publisher_count() < 1]
+        if self.state_pub.get_subscription_count() < self.expect_state_subs:
+            missing.append(self.state_pub.topic_name + f" (fewer than {self.expect_state_subs} subscribers)")
+        return missing
+
+    def _watch(self) -> None:
+        now = time.monotonic()
+        if not self.ready:
+            if not self.missing_peers():
+                self.ready = True
+                self.last_progress = now
+                self.get_logger().info(f"graph complete: {self.K} segments; starting")
+                if self.mode == "lockstep":
+                    self._lockstep()
+            elif now - self.t_start > self.discovery_timeout:
+                raise PlantFailure(f"{self.get_fully_qualified_name()}: graph incomplete after "
+                                   f"{self.discovery_timeout:g} s: {', '.join(self.missing_peers())}", EXIT_DISCOVERY)
+            return
+        if self.mode == "lockstep" and now - self.last_progress > self.timeout:
+            have = self.phases.get(self.tick, {})
+            missing = [self.phase_subs[k].topic_name for k in range(self.K) if k not in have]
+            raise PlantFailure(f"{self.get_fully_qualified_name()}: no input on {', '.join(missing)} "
+                               f"for tick {self.tick} within {self.timeout:g} s", EXIT_TIMEOUT)
+
+    # ------------------------------------------------------------------ inputs
+    def _on_phase(self, msg: SegmentPhase, k: int) -> None:
+        if not (math.isfinite(msg.theta) and math.isfinite(msg.resting_length) and msg.resting_length > 0):
+            self.rejected += 1
+            self.get_logger().warning(
+                f"dropped a bad phase (theta={msg.theta}, L={msg.resting_length}) on "
+                f"{self.phase_subs[k].topic_name} for tick {msg.tick}", throttle_duration_sec=1.0)
+            return
+        self.latest[k] = (msg.theta, msg.resting_length)
+        if self.mode == "lockstep" and msg.tick >= self.tick:
+            self.phases.setdefault(msg.tick, {})[k] = (msg.theta, msg.resting_length)
+            if self.ready:
+                self._lockstep()
+
+    def _on_set_grip(self, req: SetGrip.Request, res: SetGrip.Response) -> SetGrip.Response:
+        try:
+            res.previous_alpha = self.backend.set_alpha(int(req.mass), float(req.alpha))
+            res.success = True
+            res.message = f"alpha[{req.mass}] = {req.alpha:g} from tick {self.tick}"
+            self.get_logger().info(res.message)
+        except ParameterError as exc:
+            res.success, res.message = False, str(exc)
+        return res
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name != "alpha":
+                return SetParametersResult(successful=False, reason=f"{p.name} cannot change while running")
+            values = list(p.value)
+            if len(values) != self.n:
+                return SetParametersResult(successful=False,
+                                           reason=f"alpha needs {self.n} entries, got {len(values)}")
+            try:
+                for i, a in enumerate(values):
+                    if a != self.backend.alpha[0, i]:
+                        self.backend.set_alpha(i, float(a))
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ lockstep
+    def _lockstep(self) -> None:
+        while True:
+            n = self.tick
+            got = self.phases.get(n)
+            if got is None or len(got) < self.K:
+                return
+            theta = np.array([got[k][0] for k in range(self.K)])
+            L = np.array([got[k][1] for k in range(self.K)])
+            if not self.started:
+                self.backend.start(L)
+                self.started = True
+                self._publish_shear(self.backend.read(), 0, 0.0)
+            reading = self.backend.read()
+            self._publish_state(reading, n, n * self.dt, theta)
+            del self.phases[n]
+            self.last_progress = time.monotonic()
+            if self.n_ticks and n >= self.n_ticks:
+                raise RunComplete()
+            self.backend.write(L)
+            self.backend.update(self.dt)
+            self.tick = n + 1
+            self._publish_shear(self.backend.read(), n + 1, (n + 1) * self.dt)
+
+    # ------------------------------------------------------------------ realtime
+    def _realtime_tick(self) -> None:
+        if not self.ready or len(self.latest) < self.K:
+            return
+        now = time.monotonic()
+        rt = self.rt
+        if rt["t0"] is None:
+            rt["t0"] = now
+        index = round((now - rt["t0"]) / self.dt)
+        if self.started and index > rt["last_index"] + 1:
+            rt["missed"] += index - rt["last_index"] - 1
+        lateness = now - (rt["t0"] + index * self.dt)
+        rt["jitter"].append(abs(lateness))
+        if abs(lateness) > 0.5 * self.dt:
+            rt["late"] += 1
+        rt["last_index"] = index
+        theta = np.array([self.latest[k][0] for k in range(self.K)])
+        L = np.array([self.latest[k][1] for k in range(self.K)])
+        t = self.tick * self.dt
+        if not self.started:
+            self.backend.start(L)
+            self.started = True
+        else:
+            self.backend.write(L)
+            self.backend.update(self.dt)
+        reading = self.backend.read()
+        self._publish_shear(reading, self.tick, t)
+        self._publish_state(reading, self.tick, t, theta)
+        self.tick += 1
+        if self.n_ticks and self.tick > self.n_ticks:
+            self._publish_diagnostics()
+            raise RunComplete()
+
+    def realtime_stats(self) -> dict:
+        j = np.array(self.rt["jitter"] or [0.0])
+        return {"ticks": self.tick, "late": self.rt["late"], "missed": self.rt["missed"],
+                "jitter_p50_ms": float(np.percentile(j, 50) * 1e3), "jitter_p99_ms": float(np.percentile(j, 99) * 1e3),
+                "jitter_max_ms": float(j.max() * 1e3)}
+
+    def _publish_diagnostics(self) -> None:
+        stats = self.realtime_stats()
+        status = DiagnosticStatus(level=DiagnosticStatus.OK if stats["missed"] == 0 else DiagnosticStatus.WARN,
+                                  name=f"{self.get_fully_qualified_name()}: control loop",
+                                  message=f"{stats['missed']} missed, {stats['late']} late of {stats['ticks']} ticks",
+                                  hardware_id="simulated_chain",
+                                  values=[KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
+                                          for k, v in stats.items()])
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_shear(self, reading: BodyReading, tick: int, t: float) -> None:
+        st = stamp(t) if self.mode == "lockstep" else self.get_clock().now().to_msg()
+        for k, pub in enumerate(self.shear_pubs):
+            msg = SegmentShear(segment=k, tick=tick, shear=float(reading.segment_shear[k]))
+            msg.header.stamp = st
+            msg.header.frame_id = "body"
+            pub.publish(msg)
+        if self.clock_pub is not None:
+            self.clock_pub.publish(ClockMsg(clock=st))
+
+    def _publish_state(self, r: BodyReading, tick: int, t: float, theta: np.ndarray) -> None:
+        msg = BodyState(tick=tick, position=r.position.tolist(), velocity=r.velocity.tolist(),
+                        alpha=r.alpha.tolist(), friction_coefficient=r.friction_coefficient.tolist(),
+                        friction_force=r.friction_force.tolist(), length=r.length.tolist(),
+                        resting_length=r.resting_length.tolist(), phase=theta.tolist())
+        msg.header.stamp = stamp(t) if self.mode == "lockstep" else self.get_clock().now().to_msg()
+        msg.header.frame_id = "body"
+        self.state_pub.publish(msg)
+        if tick % self.markers_every == 0:
+            self.marker_pub.publish(self._markers(r, msg.header.stamp))
+
+    def _markers(self, r: BodyReading, st: Time) -> MarkerArray:
+        pts = [Point(x=float(x) / 100.0, y=0.0, z=0.0) for x in r.position]  # cm -> m for viewers
+        gripping = r.friction_coefficient > 0.5 * np.maximum(r.alpha, 1e-12) * float(np.mean(r.length))
+        body = Marker(type=Marker.SPHERE_LIST, id=0, ns="masses", action=Marker.ADD, points=pts,
+                      colors=[ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0) if g else ColorRGBA(r=0.2, g=0.7, b=0.2, a=1.0)
+                              for g in gripping])
+        body.scale.x = body.scale.y = body.scale.z = 0.002
+        line = Marker(type=Marker.LINE_STRIP, id=1, ns="body", action=Marker.ADD, points=pts,
+                      color=ColorRGBA(r=0.5, g=0.5, b=0.5, a=1.0))
+        line.scale.x = 0.0005
+        for m in (body, line):
+            m.header.stamp = st
+            m.header.frame_id = "body"
+            m.pose.orientation.w = 1.0
+        return MarkerArray(markers=[body, line])
+
+    def flush(self, timeout: float = 2.0) -> None:
+        """Wait until the last messages are acknowledged by reliable subscribers."""
+        self.state_pub.wait_for_all_acked(Duration(seconds=timeout))
+
+
+@contextlib.contextmanager
+def _ros_context(args):
+    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init)."""
+    rclpy.init(args=args)
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
+
+
+def main(args=None) -> None:
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv if args is None else args
+    ap = argparse.ArgumentParser(prog="plant_node", description=__doc__.splitlines()[0])
+    ap.add_argument("--executor", choices=("events", "single"), default="events")
+    opts = ap.parse_args(remove_ros_args(args=argv)[1:])
+    code = 0
+    try:
+        with _ros_context(argv):
+            try:
+                node = PlantNode()
+            except ParameterError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                sys.exit(2)
+            if opts.executor == "events":
+                from rclpy.experimental import EventsExecutor
+
+                ex = EventsExecutor()
+            else:
+                ex = rclpy.executors.SingleThreadedExecutor()
+            ex.add_node(node)
+            try:
+                while rclpy.ok():  # not spin(): EventsExecutor.spin() swallows callback exceptions
+                    ex.spin_once(timeout_sec=0.1)
+            except RunComplete:
+                node.get_logger().info(f"run complete at tick {node.tick}")
+                node.flush()
+            except PlantFailure as exc:
+                node.get_logger().error(str(exc))
+                print(f"error: {exc}", file=sys.stderr, flush=True)
+                code = exc.code
+            finally:
+                node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

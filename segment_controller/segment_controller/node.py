@@ -1,0 +1,297 @@
+"""The segment node: one oscillator (eq. 2.6, 2.7) as one ROS 2 node.
+
+It knows only relative names, which the launcher remaps:
+
+    subscribes  shear        caterpillar_msgs/SegmentShear   its own sensed shear
+                rear/phase   caterpillar_msgs/SegmentPhase   the rear neighbour (absent for segment 0)
+                front/phase  caterpillar_msgs/SegmentPhase   the front neighbour (absent for the last)
+    publishes   phase        caterpillar_msgs/SegmentPhase   theta and L(theta)
+
+Clock modes:
+    lockstep  computes tick n+1 only from its inputs stamped for tick n; a
+              missing input for longer than `input_timeout` is reported
+              (which topic, which tick) and the node exits with status 3.
+    realtime  a wall-clock timer at 1 / control_dt; uses the latest inputs.
+
+omega, epsilon and sigma can be changed while it runs (next tick); invalid
+values are refused by the parameter callback with the reason.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from caterpillar_msgs.msg import SegmentPhase, SegmentShear
+
+from . import oscillator as osc
+from .errors import ParameterError
+
+# Reliable, and transient-local so a node that starts (or restarts) late still
+# gets the recent ticks; the depth covers the one or two ticks a neighbour can be ahead.
+EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_MODES = ("lockstep", "realtime")
+EXIT_TIMEOUT = 3
+
+
+class InputTimeout(RuntimeError):
+    """A lockstep input did not arrive in time; the message names the topic and the tick."""
+
+
+class SegmentNode(Node):
+    def __init__(self, index: int = 0, **kwargs) -> None:
+        super().__init__(f"segment_{index}", **kwargs)
+        self.declare_parameter("segment", index)
+        self.declare_parameter("n_segments", 11)
+        for name, default in (("omega", 3.14), ("epsilon", 0.2), ("sigma", 0.2), ("L_bar", 0.5), ("A", 0.3)):
+            self.declare_parameter(name, default)
+        self.declare_parameter("waveform", "cosine")
+        self.declare_parameter("initial_phase", 0.0)
+        self.declare_parameter("control_dt", 0.01)
+        self.declare_parameter("clock_mode", "lockstep")
+        self.declare_parameter("input_timeout", 10.0)
+        self.declare_parameter("resume", False)
+
+        g = self._get
+        self.k = int(g("segment"))
+        n = int(g("n_segments"))
+        if n < 1 or not (0 <= self.k < n):
+            raise ParameterError("segment", self.k, f"must be 0..n_segments-1 (n_segments = {n})")
+        self.dt = float(g("control_dt"))
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ParameterError("control_dt", self.dt, "must be > 0")
+        self.mode = g("clock_mode")
+        if self.mode not in CLOCK_MODES:
+            raise ParameterError("clock_mode", self.mode, f"choose one of {', '.join(CLOCK_MODES)}")
+        self.timeout = float(g("input_timeout"))
+        self.params = self._oscillator_params({})
+        theta0 = float(g("initial_phase"))
+        osc.validate_phases([theta0], "initial_phase")
+        self.theta = theta0 % osc.TWO_PI
+        self.tick = 0
+        self.has_rear, self.has_front = self.k > 0, self.k < n - 1
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        # inputs by tick (lockstep) and the latest of each (realtime)
+        self.shear: dict[int, float] = {}
+        self.rear: dict[int, float] = {}
+        self.front: dict[int, float] = {}
+        self.latest = {"shear": 0.0, "rear": None, "front": None}
+        self.rejected = 0
+
+        if g("resume"):  # before any input subscription, so nothing advances meanwhile
+            self._resume()
+        self.pub = self.create_publisher(SegmentPhase, "phase", EXCHANGE_QOS)
+        self.subs = {"shear": self.create_subscription(SegmentShear, "shear", self._on_shear, EXCHANGE_QOS)}
+        if self.has_rear:
+            self.subs["rear"] = self.create_subscription(
+                SegmentPhase, "rear/phase", lambda m: self._on_phase(m, "rear"), EXCHANGE_QOS)
+        if self.has_front:
+            self.subs["front"] = self.create_subscription(
+                SegmentPhase, "front/phase", lambda m: self._on_phase(m, "front"), EXCHANGE_QOS)
+
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.last_progress = time.monotonic()
+        if self.mode == "lockstep":
+            self.create_timer(min(0.5, self.timeout / 4), self._check_timeout, clock=steady)
+        else:
+            self.create_timer(self.dt, self._realtime_tick, clock=steady)
+        self._publish()
+
+    def _resume(self) -> None:
+        """A restarted node picks up its own last published tick (transient-local history)."""
+        last: list[SegmentPhase] = []
+        sub = self.create_subscription(SegmentPhase, "phase", last.append, EXCHANGE_QOS)
+        deadline = time.monotonic() + min(self.timeout, 5.0)
+        while time.monotonic() < deadline and not last:
+            rclpy.spin_once(self, timeout_sec=0.05)
+        end = time.monotonic() + 0.2  # the rest of the history
+        while time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.05)
+        self.destroy_subscription(sub)
+        if last:
+            newest = max(last, key=lambda m: m.tick)
+            self.theta, self.tick = newest.theta, newest.tick
+            self.get_logger().info(f"resumed at tick {self.tick}")
+        else:
+            self.get_logger().warning("resume: no earlier phase found; starting from the initial phase")
+
+    # ------------------------------------------------------------------ parameters
+    def _get(self, name):
+        return self.get_parameter(name).value
+
+    def _oscillator_params(self, changes: dict) -> osc.OscillatorParams:
+        values = {name: changes.get(name, self._get(name)) for name in ("omega", "epsilon", "sigma", "L_bar", "A")}
+        values = {k: float(v) if isinstance(v, int) and not isinstance(v, bool) else v for k, v in values.items()}
+        return osc.OscillatorParams(waveform=changes.get("waveform", self._get("waveform")), **values)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        live = {"omega", "epsilon", "sigma"}
+        changes = {}
+        for p in params:
+            if p.name not in live:
+                return SetParametersResult(successful=False, reason=f"{p.name} cannot change while running")
+            changes[p.name] = p.value
+        try:
+            new = self._oscillator_params(changes)
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.params = new  # takes effect at the next tick
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ inputs
+    def _finite(self, value: float, what: str, tick: int) -> bool:
+        if math.isfinite(value):
+            return True
+        self.rejected += 1
+        self.get_logger().warning(f"dropped a non-finite value {value} on {what} for tick {tick}",
+                                  throttle_duration_sec=1.0)
+        return False
+
+    def _on_shear(self, msg: SegmentShear) -> None:
+        if not self._finite(msg.shear, self.subs["shear"].topic_name, msg.tick):
+            return
+        self.latest["shear"] = msg.shear
+        if self.mode == "lockstep" and msg.tick >= self.tick:
+            self.shear[msg.tick] = msg.shear
+            self._advance()
+
+    def _on_phase(self, msg: SegmentPhase, side: str) -> None:
+        if not self._finite(msg.theta, self.subs[side].topic_name, msg.tick):
+            return
+        self.latest[side] = msg.theta
+        if self.mode == "lockstep" and msg.tick >= self.tick:
+            getattr(self, side)[msg.tick] = msg.theta
+            self._advance()
+
+    # ------------------------------------------------------------------ ticks
+    def _advance(self) -> None:
+        while True:
+            n = self.tick
+            if n not in self.shear or (self.has_rear and n not in self.rear) or (self.has_front and n not in self.front):
+                return
+            self.theta = float(osc.step(self.theta, self.rear.pop(n, None), self.front.pop(n, None),
+                                        self.shear.pop(n), self.dt, self.params))
+            self.tick = n + 1
+            self.last_progress = time.monotonic()
+            self._publish()
+
+    def _realtime_tick(self) -> None:
+        self.theta = float(osc.step(self.theta, self.latest["rear"], self.latest["front"],
+                                    self.latest["shear"], self.dt, self.params))
+        self.tick += 1
+        self._publish()
+
+    def missing_inputs(self) -> list[str]:
+        n = self.tick
+        missing = [] if n in self.shear else [self.subs["shear"].topic_name]
+        for side in ("rear", "front"):
+            if side in self.subs and n not in getattr(self, side):
+                missing.append(self.subs[side].topic_name)
+        return missing
+
+    def _check_timeout(self) -> None:
+        waited = time.monotonic() - self.last_progress
+        if waited > self.timeout:
+            missing = ", ".join(self.missing_inputs())
+            raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
+                               f"within {self.timeout:g} s")
+
+    def _publish(self) -> None:
+        msg = SegmentPhase()
+        if self.mode == "lockstep":
+            t = self.tick * self.dt
+            msg.header.stamp.sec = int(t)
+            msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
+        else:
+            msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = "body"
+        msg.segment = self.k
+        msg.tick = self.tick
+        msg.theta = self.theta
+        msg.resting_length = float(osc.resting_length(self.theta, self.params))
+        self.pub.publish(msg)
+
+
+@contextlib.contextmanager
+def _ros_context(args):
+    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init)."""
+    rclpy.init(args=args)
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
+
+
+def make_executor(kind: str):
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return rclpy.executors.SingleThreadedExecutor()
+
+
+def spin(executor) -> None:
+    """spin_once in a loop: in rclpy 7.1.6 EventsExecutor.spin() never returns and
+    swallows the exceptions raised in callbacks; spin_once re-raises them."""
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
+def run_nodes(node_factories, args=None, executor: str = "events") -> int:
+    """Create nodes, spin them on one executor, and map failures to exit codes."""
+    nodes = []
+    try:
+        with _ros_context(args):
+            try:
+                nodes = [factory() for factory in node_factories]
+            except ParameterError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+            ex = make_executor(executor)
+            for node in nodes:
+                ex.add_node(node)
+            try:
+                spin(ex)
+            except InputTimeout as exc:
+                nodes[0].get_logger().error(str(exc))
+                print(f"error: {exc}", file=sys.stderr, flush=True)
+                return EXIT_TIMEOUT
+            finally:
+                for node in nodes:
+                    node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return 0
+
+
+def _parse(argv):
+    from rclpy.utilities import remove_ros_args
+
+    ap = argparse.ArgumentParser(prog="segment_node", description=__doc__.splitlines()[0])
+    ap.add_argument("--index", default="0", help="segment index k, or a comma list to host several in one process")
+    ap.add_argument("--executor", choices=("events", "single"), default="events")
+    return ap.parse_args(remove_ros_args(args=argv)[1:])
+
+
+def main(args=None) -> int:
+    argv = sys.argv if args is None else args
+    opts = _parse(argv)
+    indices = [int(i) for i in opts.index.split(",")]
+    code = run_nodes([lambda k=k: SegmentNode(k) for k in indices], args=argv, executor=opts.executor)
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()
