@@ -70,7 +70,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     summary = launch.run(cfg, realtime=args.realtime, domain=args.domain, respawn=args.respawn,
                          nodes_per_process=args.nodes_per_process, input_timeout=args.input_timeout,
                          executor=args.executor, progress=sys.stderr.isatty() and not args.json,
-                         log_dir=args.log_dir, subnet=args.subnet)
+                         log_dir=args.log_dir, subnet=args.subnet, extra_remaps=args.remap)
     print_summary({"config": cfg.name, **summary}, args.json)
     return 0
 
@@ -102,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=("events", "single"), default="events", help="rclpy executor of the nodes")
     p.add_argument("--log-dir", help="folder for the params file and the nodes' logs (default: a temp folder)")
     p.add_argument("--subnet", action="store_true", help="discover beyond localhost")
+    p.add_argument("--remap", action="append", default=[], metavar="NODE:FROM:=TO",
+                   help="an extra remap rule for one node (plant or segment_<k>); it takes precedence over the chain wiring")
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's figures 4, 5, 7 and 9 and its claims")

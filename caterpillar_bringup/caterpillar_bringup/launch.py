@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -82,6 +83,19 @@ def segment_remaps(k: int, n_oscillators: int) -> list[str]:
     return rules
 
 
+def _check_remaps(rules: list[str], n_oscillators: int) -> dict[str, list[str]]:
+    """`NODE:FROM:=TO` rules by node; NODE is plant or segment_<k>."""
+    names = {"plant"} | {segment_name(k) for k in range(n_oscillators)}
+    out: dict[str, list[str]] = {}
+    for rule in rules:
+        node, sep, rest = rule.partition(":")
+        if not sep or ":=" not in rest or node not in names:
+            raise LaunchError(f"invalid --remap {rule!r}: use NODE:FROM:=TO with NODE one of plant, "
+                              f"segment_0..segment_{n_oscillators - 1}")
+        out.setdefault(node, []).append(rule)
+    return out
+
+
 def _die_with_parent() -> None:
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
     libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: no orphan if the launcher is killed
@@ -94,11 +108,11 @@ class Child:
     log: Path
     proc: subprocess.Popen | None = None
     restarts: int = 0
-    is_segment: bool = False
+    indices: tuple[int, ...] = ()  # the segments this process hosts
 
-    def start(self, env: dict[str, str]) -> None:
+    def start(self, env: dict[str, str], extra: list[str] | None = None) -> None:
         fh = open(self.log, "ab")
-        self.proc = subprocess.Popen(self.cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        self.proc = subprocess.Popen(self.cmd + (extra or []), stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      env=env, preexec_fn=_die_with_parent)
         fh.close()
 
@@ -123,6 +137,7 @@ class Monitor:
     samples: dict[int, Any] = field(default_factory=dict)
     last_tick: int = -1
     last: Any = None
+    diagnostics: dict[str, float] | None = None
 
     def start(self) -> None:
         import rclpy
@@ -132,9 +147,12 @@ class Monitor:
         from plant_sim.node import STATE_QOS
 
         self._ctx = rclpy.Context()
-        rclpy.init(context=self._ctx, domain_id=self.domain)
+        rclpy.init(args=[], context=self._ctx, domain_id=self.domain)  # not sys.argv: those are ours
         self.node = rclpy.create_node("launcher", namespace=NAMESPACE, context=self._ctx)
         self.node.create_subscription(BodyState, "body/state", self._on_state, STATE_QOS)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self._ex = EventsExecutor(context=self._ctx)
         self._ex.add_node(self.node)
         self._stopping = threading.Event()
@@ -156,6 +174,11 @@ class Monitor:
             self.samples[msg.tick] = (np.array(msg.position), np.array(msg.phase))
         if msg.tick > self.last_tick:
             self.last_tick, self.last = msg.tick, msg
+
+    def _on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            if status.name.startswith(f"{NAMESPACE}/plant"):
+                self.diagnostics = {kv.key: float(kv.value) for kv in status.values}
 
     def other_nodes(self) -> list[str]:
         return [f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()
@@ -189,9 +212,10 @@ def pick_domain(seed: int | None = None) -> int:
 def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, respawn: bool = False,
         nodes_per_process: int = 1, input_timeout: float = 10.0, executor: str = "events",
         progress: bool = False, log_dir: str | None = None, subnet: bool = False,
-        record_dt: float = 0.1) -> dict[str, Any]:
+        record_dt: float = 0.1, extra_remaps: list[str] | None = None) -> dict[str, Any]:
     """Launch the graph, wait for the end of the run, and return the summary."""
     clock_mode = "realtime" if realtime else "lockstep"
+    extra = _check_remaps(extra_remaps or [], cfg.n_oscillators)
     if nodes_per_process < 1:
         raise LaunchError(f"invalid --nodes-per-process {nodes_per_process}: must be >= 1")
     chosen = validate_domain(domain) if domain is not None else pick_domain()
@@ -225,23 +249,26 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
 
     ros = ["--ros-args", "-r", f"__ns:={NAMESPACE}", "--params-file", str(params_file)]
     py = sys.executable
-    children = [Child("plant", [py, "-m", "plant_sim.node", "--executor", executor] + ros,
+    plant_remaps = [arg for rule in extra.get("plant", []) for arg in ("-r", rule)]
+    children = [Child("plant", [py, "-m", "plant_sim.node", "--executor", executor] + ros + plant_remaps,
                       run_dir / "plant.log")]
     K = cfg.n_oscillators
     for start in range(0, K, nodes_per_process):
         group = list(range(start, min(K, start + nodes_per_process)))
         remaps = []
         for k in group:
-            for rule in segment_remaps(k, K):
+            for rule in extra.get(segment_name(k), []) + segment_remaps(k, K):  # the first match wins
                 remaps += ["-r", rule]
         name = segment_name(group[0]) if len(group) == 1 else f"segments {group[0]}-{group[-1]}"
         children.append(Child(name, [py, "-m", "segment_controller.node", "--executor", executor,
                                      "--index", ",".join(map(str, group))] + ros + remaps,
-                              run_dir / f"{name.replace(' ', '_')}.log", is_segment=True))
+                              run_dir / f"{name.replace(' ', '_')}.log", indices=tuple(group)))
 
     interrupted = False
-    old_handler = signal.getsignal(signal.SIGTERM)
-    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_handler = signal.getsignal(signal.SIGTERM) if main_thread else None
+    if main_thread:
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     bar = None
     try:
         for ch in children:
@@ -256,20 +283,18 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
             code = plant.poll()
             if code is not None:
                 if code != 0:
-                    raise LaunchError(f"node /caterpillar/plant exited with status {code}: {children[0].reason()}")
+                    raise LaunchError(_root_cause(children))
                 break
             for ch in children[1:]:
                 c = ch.proc.poll()
                 if c is None:
                     continue
-                if respawn and ch.restarts < 5:
+                if respawn and ch.restarts < 5 and c != 2 and monitor.last is not None:
                     ch.restarts += 1
                     print(f"caterpillar launch: {ch.name} exited with status {c}; respawning", file=sys.stderr)
-                    resume = ["-p", "resume:=true"]
-                    ch.cmd = ch.cmd + resume if "resume:=true" not in ch.cmd else ch.cmd
-                    ch.start(env)
+                    ch.start(env, extra=_resume_args(ch, monitor.last, run_dir))
                     continue
-                raise LaunchError(f"node {NAMESPACE}/{ch.name} exited with status {c}: {ch.reason()}")
+                raise LaunchError(_root_cause(children))
             if bar is not None and monitor.last_tick >= 0:
                 if t_wall0 is None:
                     t_wall0 = time.monotonic()
@@ -286,6 +311,11 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         if monitor.last_tick < n_ticks:
             raise LaunchError(f"the monitor saw tick {monitor.last_tick} of {n_ticks}: the last body state was lost")
         summary = monitor.summary(cfg.control_dt)
+        if realtime:
+            deadline = time.monotonic() + 2.0
+            while monitor.diagnostics is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            summary["realtime"] = monitor.diagnostics
         summary["domain_id"] = chosen
         summary["log_dir"] = str(run_dir)
         return summary
@@ -297,7 +327,36 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
             bar.close()
         _stop(children, interrupted)
         monitor.stop()
-        signal.signal(signal.SIGTERM, old_handler)
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_handler)
+
+
+def _resume_args(ch: Child, last_state, run_dir: Path) -> list[str]:
+    """Where a respawned segment picks up: its phase in the newest body state the
+    monitor has (the plant's record of every phase); the inputs of the ticks since
+    are still in the live publishers' transient-local history."""
+    values = {f"{NAMESPACE}/{segment_name(k)}": {"ros__parameters": {
+        "initial_phase": float(last_state.phase[k]), "initial_tick": int(last_state.tick)}} for k in ch.indices}
+    path = run_dir / f"resume_{ch.name.replace(' ', '_')}_{ch.restarts}.yaml"
+    path.write_text(yaml.safe_dump(values))
+    return ["--params-file", str(path)]
+
+
+def _root_cause(children: list[Child], grace: float = 1.0) -> str:
+    """The failure to report when nodes die: in lockstep one stuck node stalls its
+    neighbours too, so after a short grace the report is the failed node stuck at
+    the earliest tick (the one whose input really was missing), else the first."""
+    time.sleep(grace)
+    failed = [(ch, ch.proc.poll()) for ch in children if ch.proc is not None and ch.proc.poll() not in (None, 0)]
+    if not failed:
+        return "a node failed without an exit status"
+
+    def tick(item):
+        m = re.search(r"for tick (\d+)", item[0].reason())
+        return int(m.group(1)) if m else sys.maxsize
+
+    ch, code = min(failed, key=tick)
+    return f"node {NAMESPACE}/{ch.name} exited with status {code}: {ch.reason()}"
 
 
 def _sigterm_as_interrupt(signum, frame) -> None:

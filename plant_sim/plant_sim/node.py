@@ -86,6 +86,7 @@ class PlantNode(Node):
         self.declare_parameter("shear_source", "rear")
         self.declare_parameter("clock_mode", "lockstep")
         self.declare_parameter("markers_every", 10)
+        self.declare_parameter("clock_every", 1)
         self.declare_parameter("expect_state_subscribers", 0)
 
         g = self._get
@@ -108,6 +109,7 @@ class PlantNode(Node):
         self.timeout = float(g("input_timeout"))
         self.discovery_timeout = float(g("discovery_timeout"))
         self.markers_every = max(1, int(g("markers_every")))
+        self.clock_every = max(1, int(g("clock_every")))
         self.expect_state_subs = int(g("expect_state_subscribers"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -290,7 +292,7 @@ class PlantNode(Node):
             msg.header.stamp = st
             msg.header.frame_id = "body"
             pub.publish(msg)
-        if self.clock_pub is not None:
+        if self.clock_pub is not None and tick % self.clock_every == 0:
             self.clock_pub.publish(ClockMsg(clock=st))
 
     def _publish_state(self, r: BodyReading, tick: int, t: float, theta: np.ndarray) -> None:

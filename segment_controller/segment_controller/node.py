@@ -61,7 +61,8 @@ class SegmentNode(Node):
         self.declare_parameter("control_dt", 0.01)
         self.declare_parameter("clock_mode", "lockstep")
         self.declare_parameter("input_timeout", 10.0)
-        self.declare_parameter("resume", False)
+        self.declare_parameter("startup_timeout", 60.0)
+        self.declare_parameter("initial_tick", 0)  # a respawned node resumes here
 
         g = self._get
         self.k = int(g("segment"))
@@ -75,11 +76,15 @@ class SegmentNode(Node):
         if self.mode not in CLOCK_MODES:
             raise ParameterError("clock_mode", self.mode, f"choose one of {', '.join(CLOCK_MODES)}")
         self.timeout = float(g("input_timeout"))
+        self.startup_timeout = max(self.timeout, float(g("startup_timeout")))
+        self.started = False  # the first shear has arrived: the plant runs
         self.params = self._oscillator_params({})
         theta0 = float(g("initial_phase"))
         osc.validate_phases([theta0], "initial_phase")
         self.theta = theta0 % osc.TWO_PI
-        self.tick = 0
+        self.tick = int(g("initial_tick"))
+        if self.tick < 0:
+            raise ParameterError("initial_tick", self.tick, "must be >= 0")
         self.has_rear, self.has_front = self.k > 0, self.k < n - 1
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -90,8 +95,6 @@ class SegmentNode(Node):
         self.latest = {"shear": 0.0, "rear": None, "front": None}
         self.rejected = 0
 
-        if g("resume"):  # before any input subscription, so nothing advances meanwhile
-            self._resume()
         self.pub = self.create_publisher(SegmentPhase, "phase", EXCHANGE_QOS)
         self.subs = {"shear": self.create_subscription(SegmentShear, "shear", self._on_shear, EXCHANGE_QOS)}
         if self.has_rear:
@@ -103,29 +106,13 @@ class SegmentNode(Node):
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.last_progress = time.monotonic()
+        if self.tick:
+            self.get_logger().info(f"resumed at tick {self.tick}")
         if self.mode == "lockstep":
             self.create_timer(min(0.5, self.timeout / 4), self._check_timeout, clock=steady)
         else:
             self.create_timer(self.dt, self._realtime_tick, clock=steady)
         self._publish()
-
-    def _resume(self) -> None:
-        """A restarted node picks up its own last published tick (transient-local history)."""
-        last: list[SegmentPhase] = []
-        sub = self.create_subscription(SegmentPhase, "phase", last.append, EXCHANGE_QOS)
-        deadline = time.monotonic() + min(self.timeout, 5.0)
-        while time.monotonic() < deadline and not last:
-            rclpy.spin_once(self, timeout_sec=0.05)
-        end = time.monotonic() + 0.2  # the rest of the history
-        while time.monotonic() < end:
-            rclpy.spin_once(self, timeout_sec=0.05)
-        self.destroy_subscription(sub)
-        if last:
-            newest = max(last, key=lambda m: m.tick)
-            self.theta, self.tick = newest.theta, newest.tick
-            self.get_logger().info(f"resumed at tick {self.tick}")
-        else:
-            self.get_logger().warning("resume: no earlier phase found; starting from the initial phase")
 
     # ------------------------------------------------------------------ parameters
     def _get(self, name):
@@ -163,6 +150,9 @@ class SegmentNode(Node):
         if not self._finite(msg.shear, self.subs["shear"].topic_name, msg.tick):
             return
         self.latest["shear"] = msg.shear
+        if not self.started:
+            self.started = True
+            self.last_progress = time.monotonic()
         if self.mode == "lockstep" and msg.tick >= self.tick:
             self.shear[msg.tick] = msg.shear
             self._advance()
@@ -203,10 +193,11 @@ class SegmentNode(Node):
 
     def _check_timeout(self) -> None:
         waited = time.monotonic() - self.last_progress
-        if waited > self.timeout:
+        limit = self.timeout if self.started else self.startup_timeout
+        if waited > limit:
             missing = ", ".join(self.missing_inputs())
             raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
-                               f"within {self.timeout:g} s")
+                               f"within {limit:g} s")
 
     def _publish(self) -> None:
         msg = SegmentPhase()
