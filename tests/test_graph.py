@@ -146,3 +146,159 @@ def test_ctrl_c_stops_everything(ros_domain, tmp_path):
     time.sleep(0.5)
     left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert left == [], f"orphan processes: {left}"
+
+
+class Probe:
+    """An rclpy node in this process, on the run's domain."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(args=[], context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("probe", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def spin_until(self, predicate, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise AssertionError("probe: condition not met in time")
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def wait_future(self, future, timeout: float = 20.0):
+        self.spin_until(future.done, timeout)
+        return future.result()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def probe(ros_domain):
+    p = Probe(ros_domain)
+    yield p
+    p.close()
+
+
+INFRA_SUBS = {"/parameter_events", "/clock"}  # the time source and parameter events of every rclpy node
+INFRA_PUBS = {"/rosout", "/parameter_events"}
+
+
+def test_live_graph_is_decentralized_and_tunable(ros_domain, probe, tmp_path):
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from caterpillar_msgs.srv import SetGrip
+
+    proc = start_launch("--config", "model_ii", "--segments", "12", "--duration", "40", domain=ros_domain,
+                        log_dir=tmp_path)
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete")
+        names = lambda: {(ns, n) for n, ns in probe.node.get_node_names_and_namespaces()}
+        probe.spin_until(lambda: {("/caterpillar", f"segment_{k}") for k in range(11)} <= names())
+        assert ("/caterpillar", "plant") in names()
+        K = 11
+        for k in range(K):
+            subs = {t for t, _ in probe.node.get_subscriber_names_and_types_by_node(f"segment_{k}", "/caterpillar")}
+            pubs = {t for t, _ in probe.node.get_publisher_names_and_types_by_node(f"segment_{k}", "/caterpillar")}
+            expect_subs = {f"/caterpillar/segment_{k}/shear"}
+            if k > 0:
+                expect_subs.add(f"/caterpillar/segment_{k - 1}/phase")
+            if k < K - 1:
+                expect_subs.add(f"/caterpillar/segment_{k + 1}/phase")
+            assert subs - INFRA_SUBS == expect_subs, k
+            assert pubs - INFRA_PUBS == {f"/caterpillar/segment_{k}/phase"}, k
+        topics = dict(probe.node.get_topic_names_and_types())
+        assert topics["/caterpillar/segment_3/phase"] == ["caterpillar_msgs/msg/SegmentPhase"]
+        assert topics["/caterpillar/segment_3/shear"] == ["caterpillar_msgs/msg/SegmentShear"]
+        assert topics["/caterpillar/body/state"] == ["caterpillar_msgs/msg/BodyState"]
+        assert topics["/caterpillar/body/markers"] == ["visualization_msgs/msg/MarkerArray"]
+        assert topics["/clock"] == ["rosgraph_msgs/msg/Clock"]
+
+        # parameters: valid change accepted, invalid refused with its reason
+        client = AsyncParameterClient(probe.node, "/caterpillar/segment_3")
+        probe.spin_until(lambda: client.services_are_ready(), 20)
+        ok = probe.wait_future(client.set_parameters([Parameter("sigma", value=0.6)]))
+        assert ok.results[0].successful
+        bad = probe.wait_future(client.set_parameters([Parameter("epsilon", value=-1.0)]))
+        assert not bad.results[0].successful and "epsilon" in bad.results[0].reason
+        frozen = probe.wait_future(client.set_parameters([Parameter("A", value=0.1)]))
+        assert not frozen.results[0].successful and "cannot change while running" in frozen.results[0].reason
+        got = probe.wait_future(client.get_parameters(["sigma"]))
+        assert got.values[0].type == ParameterType.PARAMETER_DOUBLE and got.values[0].double_value == 0.6
+
+        cli = probe.node.create_client(SetGrip, "/caterpillar/set_grip")
+        probe.spin_until(lambda: cli.service_is_ready(), 20)
+        res = probe.wait_future(cli.call_async(SetGrip.Request(mass=40, alpha=1.0)))
+        assert not res.success and "mass" in res.message
+        out, err = proc.communicate(timeout=240)
+        assert proc.returncode == 0, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    graph = json.loads(out)
+    ref = reference.simulate(config.load("model_ii", {"segments": 12, "duration": 40.0}))
+    # sigma changed mid-run on one node: the run departs from the reference
+    assert np.max(np.abs(np.array(graph["final_phases"]) - ref.final_theta[0])) > 1e-6
+
+
+@pytest.mark.slow
+def test_switching_grip_mid_run_switches_the_gait(ros_domain, probe, tmp_path):
+    """Model (ii) crawls; its mid-body prolegs off (Model iii's layout) it inches; back on, it crawls."""
+    from caterpillar_msgs.msg import BodyState
+    from caterpillar_msgs.srv import SetGrip
+    from plant_sim.node import STATE_QOS
+
+    states: dict[int, np.ndarray] = {}
+    alphas: dict[int, tuple] = {}
+
+    def on_state(msg):
+        if msg.tick % 10 == 0:
+            states[msg.tick] = np.array(msg.phase)
+            alphas[msg.tick] = tuple(msg.alpha)
+
+    probe.node.create_subscription(BodyState, "/caterpillar/body/state", on_state, STATE_QOS)
+    cli = probe.node.create_client(SetGrip, "/caterpillar/set_grip")
+    seg, off = 40.0, (4, 5, 6)  # Model (ii) minus these masses' prolegs is Model (iii)'s layout
+    proc = start_launch("--config", "model_ii", "--segments", "12", "--duration", str(3 * seg),
+                        "--set", "feedback=rescaled", domain=ros_domain, log_dir=tmp_path)
+    switches = []
+    try:
+        for target, value in ((round(seg / 0.01), 0.0), (round(2 * seg / 0.01), 10.0)):
+            probe.spin_until(lambda: states and max(states) >= target, 300)
+            for mass in off:
+                res = probe.wait_future(cli.call_async(SetGrip.Request(mass=mass, alpha=value)))
+                assert res.success, res.message
+            switches.append(max(states))
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    probe.spin_until(lambda: max(states) >= round(3 * seg / 0.01), 10)
+    assert config.load("model_iii").alphas() in set(alphas.values())
+
+    def window(end_tick):  # the last 10 s before end_tick
+        ticks = [t for t in states if end_tick - 1000 <= t < end_tick]
+        lags = analysis.pair_lags(np.array([states[t] for t in ticks])).mean(axis=0)
+        return float(lags.sum()), analysis.classify(1.0, lags)
+
+    crawl1, inch, crawl2 = window(switches[0]), window(switches[1]), window(round(3 * seg / 0.01) + 1)
+    assert crawl1[1] == "crawling" and inch[1] == "inching" and crawl2[1] == "crawling", (crawl1, inch, crawl2)
+    assert inch[0] < crawl1[0] - 0.5 and crawl2[0] > inch[0] + 0.5
+
+
+def test_realtime_run_moves_forward_with_an_anterograde_wave(ros_domain, tmp_path):
+    out = launch("--config", "model_ii", "--segments", "12", "--duration", "25", "--realtime",
+                 "--set", "feedback=rescaled", domain=ros_domain, log_dir=tmp_path, timeout=120)
+    s = json.loads(out.stdout)
+    assert s["distance_cm"] > 0.5
+    assert s["phase_lag_rad"] > 1.0 and np.mean(s["pair_lags_rad"]) > 0
+    rt = s["realtime"]
+    assert rt["ticks"] >= 2500 and rt["missed"] >= 0 and rt["jitter_max_ms"] >= rt["jitter_p50_ms"]
