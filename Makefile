@@ -2,7 +2,7 @@
 #
 #   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
 #   make test       pytest on tests/ (PYTEST_ARGS="-k foo -x" passes options through)
-#   make demo       a 60 s simulated run of model II with 12 segments
+#   make demo       the node graph: Model (ii), 12 masses, lockstep, 60 s simulated; prints the summary
 #   make clean      remove build/ install/ (keeps .venv)
 #   make distclean  also remove .venv
 #
@@ -93,7 +93,7 @@ test: setup
 	$(ENV) $(VPY) -m pytest $(PYTEST_ARGS)
 
 demo: setup
-	$(ENV) caterpillar simulate --config model_ii --segments 12 --duration 60
+	$(ENV) caterpillar launch --config model_ii --segments 12 --duration 60
 
 clean:
 	rm -rf $(BUILD) $(ROOT)/install

@@ -75,7 +75,7 @@ def test_cli_launch_and_simulate_agree_on_the_done_when_run(ros_domain, tmp_path
 
 def test_a_missing_input_is_reported_with_topic_and_tick(ros_domain, tmp_path):
     # Miswire segment 1's front neighbour: it waits for tick 0 that never comes.
-    out = launch("--config", "model_ii", "--segments", "5", "--duration", "5", "--input-timeout", "2",
+    out = launch("--config", "model_ii", "--segments", "5", "--duration", "5", "--input-timeout", "2", "--startup-timeout", "3",
                  "--remap", "segment_1:front/phase:=/nowhere/phase", domain=ros_domain, log_dir=tmp_path,
                  check=False, timeout=60)
     assert out.returncode != 0

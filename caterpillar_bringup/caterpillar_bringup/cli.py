@@ -69,6 +69,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         launch.validate_domain(args.domain)
     summary = launch.run(cfg, realtime=args.realtime, domain=args.domain, respawn=args.respawn,
                          nodes_per_process=args.nodes_per_process, input_timeout=args.input_timeout,
+                         startup_timeout=args.startup_timeout,
                          executor=args.executor, progress=sys.stderr.isatty() and not args.json,
                          log_dir=args.log_dir, subnet=args.subnet, extra_remaps=args.remap)
     print_summary({"config": cfg.name, **summary}, args.json)
@@ -99,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--respawn", action="store_true", help="restart a segment node that dies; the run goes on")
     p.add_argument("--nodes-per-process", type=int, default=1, metavar="K", help="host K segment nodes per process")
     p.add_argument("--input-timeout", type=float, default=10.0, help="seconds a lockstep node waits for an input")
+    p.add_argument("--startup-timeout", type=float, default=60.0,
+                   help="seconds the graph may take to discover itself and make its first ticks")
     p.add_argument("--executor", choices=("events", "single"), default="events", help="rclpy executor of the nodes")
     p.add_argument("--log-dir", help="folder for the params file and the nodes' logs (default: a temp folder)")
     p.add_argument("--subnet", action="store_true", help="discover beyond localhost")

@@ -49,7 +49,7 @@ def segment_name(k: int) -> str:
 
 
 def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
-                    expect_state_subscribers: int = 1) -> dict[str, Any]:
+                    expect_state_subscribers: int = 1, startup_timeout: float = 60.0) -> dict[str, Any]:
     """The run's ROS 2 parameters file, one entry per node (fully qualified names)."""
     op = cfg.oscillator_params()
     theta0 = reference.initial_phases(cfg)
@@ -59,15 +59,16 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "segments": cfg.segments, "alpha": [float(a) for a in cfg.alphas()],
             "m": cfg.m, "k": cfg.k, "c": cfg.c, "dt": cfg.dt, "control_dt": cfg.control_dt, "L_bar": cfg.L_bar,
             "integrator": cfg.integrator, "shear_source": cfg.shear_source, "clock_mode": clock_mode,
-            "duration": cfg.duration, "input_timeout": input_timeout,
-            "expect_state_subscribers": expect_state_subscribers,
+            "duration": cfg.duration, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
+            "discovery_timeout": max(60.0, startup_timeout), "expect_state_subscribers": expect_state_subscribers,
         }}}
     for k in range(cfg.n_oscillators):
         out[f"{NAMESPACE}/{segment_name(k)}"] = {"ros__parameters": {
             "segment": k, "n_segments": cfg.n_oscillators,
             "omega": op.omega, "epsilon": op.epsilon, "sigma": op.sigma, "L_bar": op.L_bar, "A": op.A,
             "waveform": op.waveform, "initial_phase": float(theta0[k]), "control_dt": cfg.control_dt,
-            "clock_mode": clock_mode, "input_timeout": input_timeout, "use_sim_time": lockstep,
+            "clock_mode": clock_mode, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
+            "discovery_timeout": max(60.0, startup_timeout), "use_sim_time": lockstep,
         }}
     return out
 
@@ -138,6 +139,8 @@ class Monitor:
     last_tick: int = -1
     last: Any = None
     diagnostics: dict[str, float] | None = None
+    first_wall: float | None = None  # monotonic time of the first and last body state
+    last_wall: float | None = None
 
     def start(self) -> None:
         import rclpy
@@ -170,6 +173,10 @@ class Monitor:
                 raise
 
     def _on_state(self, msg) -> None:
+        now = time.monotonic()
+        if self.first_wall is None:
+            self.first_wall = now
+        self.last_wall = now
         if msg.tick % self.every == 0:
             self.samples[msg.tick] = (np.array(msg.position), np.array(msg.phase))
         if msg.tick > self.last_tick:
@@ -210,7 +217,8 @@ def pick_domain(seed: int | None = None) -> int:
 
 
 def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, respawn: bool = False,
-        nodes_per_process: int = 1, input_timeout: float = 10.0, executor: str = "events",
+        nodes_per_process: int = 1, input_timeout: float = 10.0, startup_timeout: float = 60.0,
+        executor: str = "events",
         progress: bool = False, log_dir: str | None = None, subnet: bool = False,
         record_dt: float = 0.1, extra_remaps: list[str] | None = None) -> dict[str, Any]:
     """Launch the graph, wait for the end of the run, and return the summary."""
@@ -222,7 +230,8 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-run-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     params_file = run_dir / "params.yaml"
-    params_file.write_text(yaml.safe_dump(node_parameters(cfg, clock_mode, input_timeout), sort_keys=False))
+    params_file.write_text(yaml.safe_dump(node_parameters(cfg, clock_mode, input_timeout,
+                                                  startup_timeout=startup_timeout), sort_keys=False))
 
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(chosen)
@@ -271,6 +280,7 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     bar = None
     try:
+        t_launch = time.monotonic()
         for ch in children:
             ch.start(env)
         if progress:
@@ -316,6 +326,10 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
             while monitor.diagnostics is None and time.monotonic() < deadline:
                 time.sleep(0.05)
             summary["realtime"] = monitor.diagnostics
+        span = monitor.last_wall - monitor.first_wall
+        summary["timing"] = {"startup_s": monitor.first_wall - t_launch, "run_wall_s": span,
+                             "ticks_per_s": n_ticks / span if span > 0 else float("nan"),
+                             "real_time_factor": cfg.duration / span if span > 0 else float("nan")}
         summary["domain_id"] = chosen
         summary["log_dir"] = str(run_dir)
         return summary

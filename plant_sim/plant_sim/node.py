@@ -80,7 +80,7 @@ class PlantNode(Node):
         self.declare_parameter("alpha", [10.0, 0.0, 0.0, 10.0, 10.0, 10.0, 10.0, 0.0, 0.0, 10.0, 10.0, 0.0])
         for name, default in (("m", 0.3), ("k", 100.0), ("c", 1.0), ("dt", 0.001), ("control_dt", 0.01),
                               ("L_bar", 0.5), ("duration", 0.0), ("input_timeout", 10.0),
-                              ("discovery_timeout", 30.0)):
+                              ("discovery_timeout", 60.0), ("startup_timeout", 60.0)):
             self.declare_parameter(name, default)
         self.declare_parameter("integrator", "rk4")
         self.declare_parameter("shear_source", "rear")
@@ -108,6 +108,7 @@ class PlantNode(Node):
         self.n_ticks = round(duration / self.dt) if duration > 0 else 0
         self.timeout = float(g("input_timeout"))
         self.discovery_timeout = float(g("discovery_timeout"))
+        self.startup_timeout = max(self.timeout, float(g("startup_timeout")))
         self.markers_every = max(1, int(g("markers_every")))
         self.clock_every = max(1, int(g("clock_every")))
         self.expect_state_subs = int(g("expect_state_subscribers"))
@@ -163,11 +164,13 @@ class PlantNode(Node):
                 raise PlantFailure(f"{self.get_fully_qualified_name()}: graph incomplete after "
                                    f"{self.discovery_timeout:g} s: {', '.join(self.missing_peers())}", EXIT_DISCOVERY)
             return
-        if self.mode == "lockstep" and now - self.last_progress > self.timeout:
+        # the first ticks may wait for segment-to-segment discovery the plant cannot see
+        limit = self.timeout if self.tick >= 3 else self.startup_timeout
+        if self.mode == "lockstep" and now - self.last_progress > limit:
             have = self.phases.get(self.tick, {})
             missing = [self.phase_subs[k].topic_name for k in range(self.K) if k not in have]
             raise PlantFailure(f"{self.get_fully_qualified_name()}: no input on {', '.join(missing)} "
-                               f"for tick {self.tick} within {self.timeout:g} s", EXIT_TIMEOUT)
+                               f"for tick {self.tick} within {limit:g} s", EXIT_TIMEOUT)
 
     # ------------------------------------------------------------------ inputs
     def _on_phase(self, msg: SegmentPhase, k: int) -> None:

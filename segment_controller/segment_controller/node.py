@@ -43,6 +43,7 @@ EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_MODES = ("lockstep", "realtime")
 EXIT_TIMEOUT = 3
+WARMUP_TICKS = 3  # a stalled start propagates at most this far through the lockstep chain
 
 
 class InputTimeout(RuntimeError):
@@ -62,6 +63,7 @@ class SegmentNode(Node):
         self.declare_parameter("clock_mode", "lockstep")
         self.declare_parameter("input_timeout", 10.0)
         self.declare_parameter("startup_timeout", 60.0)
+        self.declare_parameter("discovery_timeout", 60.0)
         self.declare_parameter("initial_tick", 0)  # a respawned node resumes here
 
         g = self._get
@@ -77,12 +79,13 @@ class SegmentNode(Node):
             raise ParameterError("clock_mode", self.mode, f"choose one of {', '.join(CLOCK_MODES)}")
         self.timeout = float(g("input_timeout"))
         self.startup_timeout = max(self.timeout, float(g("startup_timeout")))
-        self.started = False  # the first shear has arrived: the plant runs
+        self.discovery_timeout = max(self.startup_timeout, float(g("discovery_timeout")))
+        self.running = False  # the plant has started: the first shear arrived
         self.params = self._oscillator_params({})
         theta0 = float(g("initial_phase"))
         osc.validate_phases([theta0], "initial_phase")
         self.theta = theta0 % osc.TWO_PI
-        self.tick = int(g("initial_tick"))
+        self.tick = self.start_tick = int(g("initial_tick"))
         if self.tick < 0:
             raise ParameterError("initial_tick", self.tick, "must be >= 0")
         self.has_rear, self.has_front = self.k > 0, self.k < n - 1
@@ -150,8 +153,8 @@ class SegmentNode(Node):
         if not self._finite(msg.shear, self.subs["shear"].topic_name, msg.tick):
             return
         self.latest["shear"] = msg.shear
-        if not self.started:
-            self.started = True
+        if not self.running:
+            self.running = True
             self.last_progress = time.monotonic()
         if self.mode == "lockstep" and msg.tick >= self.tick:
             self.shear[msg.tick] = msg.shear
@@ -193,7 +196,14 @@ class SegmentNode(Node):
 
     def _check_timeout(self) -> None:
         waited = time.monotonic() - self.last_progress
-        limit = self.timeout if self.started else self.startup_timeout
+        # Until a node is a few ticks in, the graph may still be discovering itself
+        # (tens of processes on two cores take seconds): allow startup_timeout.
+        if not self.running:
+            limit = self.discovery_timeout
+        elif self.tick < self.start_tick + WARMUP_TICKS:
+            limit = self.startup_timeout
+        else:
+            limit = self.timeout
         if waited > limit:
             missing = ", ".join(self.missing_inputs())
             raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
