@@ -85,9 +85,11 @@ def main() -> None:
     for n in [int(v) for v in args.sizes.split(",")]:
         s = graph(n, args.duration, d + 1)
         t = s["timing"]
+        per = -(-(n - 1) // launch.LOCALHOST_MAX_SEGMENT_PROCESSES)  # the launcher groups beyond the limit
+        procs = -(-(n - 1) // per)
         res["lockstep"][n] = {"ticks_per_s": t["ticks_per_s"], "startup_s": t["startup_s"],
-                              "segment_processes": n - 1}
-        print(f"lockstep N={n:3d} ({n - 1:2d} segment procs)  {t['ticks_per_s']:8.0f} ticks/s  "
+                              "segment_nodes": n - 1, "segment_processes": procs}
+        print(f"lockstep N={n:3d} ({n - 1:2d} segments, {procs:2d} procs)  {t['ticks_per_s']:6.0f} ticks/s  "
               f"({t['ticks_per_s'] / res['pingpong_rt_per_s']:.0%} of ping-pong), start-up {t['startup_s']:.1f} s")
     res["executors_n12"] = {}
     for ex in ("events", "single"):

@@ -31,6 +31,10 @@ from . import analysis, reference
 from .config import ModelConfig
 
 NAMESPACE = "/caterpillar"
+# Measured here: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, 23 segment processes
+# (25 participants with the plant and the launcher) discover each other, 47 do not
+# (some pairs never match); SUBNET discovery has no such limit.
+LOCALHOST_MAX_SEGMENT_PROCESSES = 23
 MAX_DOMAIN = 232  # Fast DDS in these wheels exits on larger ids (ROS_WHEELS.md)
 
 
@@ -226,6 +230,12 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
     extra = _check_remaps(extra_remaps or [], cfg.n_oscillators)
     if nodes_per_process < 1:
         raise LaunchError(f"invalid --nodes-per-process {nodes_per_process}: must be >= 1")
+    n_procs = -(-cfg.n_oscillators // nodes_per_process)
+    if not subnet and n_procs > LOCALHOST_MAX_SEGMENT_PROCESSES:
+        nodes_per_process = -(-cfg.n_oscillators // LOCALHOST_MAX_SEGMENT_PROCESSES)
+        print(f"caterpillar launch: {n_procs} segment processes exceed what localhost discovery reaches "
+              f"({LOCALHOST_MAX_SEGMENT_PROCESSES}); hosting {nodes_per_process} segment nodes per process "
+              f"(use --subnet for one process each)", file=sys.stderr)
     chosen = validate_domain(domain) if domain is not None else pick_domain()
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-run-"))
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -235,11 +245,10 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
 
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(chosen)
-    if not subnet:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET" if subnet else "LOCALHOST"
     env.setdefault("ROS_LOG_DIR", str(run_dir))
     env["PYTHONUNBUFFERED"] = "1"
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]  # the monitor too
 
     every = max(1, round(record_dt / cfg.control_dt))
     monitor = Monitor(chosen, every)

@@ -165,8 +165,8 @@ def claims(res: dict[str, Any]) -> list[dict[str, Any]]:
             mean_legged = float(np.mean([abs(m[k]["pair_lags_rad"][j]) for j in legged]))
             rows.append({
                 "reading": rd, "claim": f"{LABEL[k]}: neighbours without legs nearly in phase (fig. 5)",
-                "paper": f"|lag| small (< {IN_PHASE} rad)",
-                "measured": f"max |lag| {worst:.2f} rad over pairs {pairs}; mean |lag| elsewhere {mean_legged:.2f}",
+                "paper": f"abs. lag small (< {IN_PHASE} rad)",
+                "measured": f"max abs. lag {worst:.2f} rad over pairs {pairs}; mean abs. lag elsewhere {mean_legged:.2f}",
                 "holds": worst < IN_PHASE})
         g = {k: "/".join(m[k]["gaits"]) for k in MODELS}
         rows.append({
