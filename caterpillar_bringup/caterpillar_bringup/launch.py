@@ -323,11 +323,12 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
                 bar.set_postfix_str(f"t={sim_t:.1f}s rtf={sim_t / wall:.1f}", refresh=True)
             time.sleep(0.05)
         # the plant finished: wait for its last state to arrive here
-        n_ticks = round(cfg.duration / cfg.control_dt)
+        # (real time: the plant stops on the wall clock, so the tick count is what it managed)
+        n_ticks = round(cfg.duration / cfg.control_dt) if not realtime else max(monitor.last_tick, 1)
         deadline = time.monotonic() + 5.0
         while monitor.last_tick < n_ticks and time.monotonic() < deadline:
             time.sleep(0.02)
-        if monitor.last_tick < n_ticks:
+        if monitor.last_tick < n_ticks or monitor.last is None:
             raise LaunchError(f"the monitor saw tick {monitor.last_tick} of {n_ticks}: the last body state was lost")
         summary = monitor.summary(cfg.control_dt)
         if realtime:

@@ -17,7 +17,7 @@ At `duration` it publishes the last state and exits 0. A phase missing for
 longer than `input_timeout` is reported (which topic, which tick): exit 3.
 
 Realtime: a wall-clock timer at 1 / control_dt; the latest resting lengths are
-used; late and missed ticks are counted and published.
+used; late and missed ticks are counted and published; `duration` is wall time.
 """
 
 from __future__ import annotations
@@ -105,6 +105,7 @@ class PlantNode(Node):
         if self.mode not in ("lockstep", "realtime"):
             raise ParameterError("clock_mode", self.mode, "choose one of lockstep, realtime")
         duration = float(g("duration"))
+        self.duration = duration
         self.n_ticks = round(duration / self.dt) if duration > 0 else 0
         self.timeout = float(g("input_timeout"))
         self.discovery_timeout = float(g("discovery_timeout"))
@@ -265,7 +266,8 @@ class PlantNode(Node):
         self._publish_shear(reading, self.tick, t)
         self._publish_state(reading, self.tick, t, theta)
         self.tick += 1
-        if self.n_ticks and self.tick > self.n_ticks:
+        # real time: `duration` is wall-clock seconds; ticks the loop could not keep up with are missed
+        if self.duration and now - rt["t0"] >= self.duration:
             self._publish_diagnostics()
             raise RunComplete()
 
