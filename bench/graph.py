@@ -75,14 +75,19 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per lockstep run")
     ap.add_argument("--realtime-duration", type=float, default=10.0)
     ap.add_argument("--domain", type=int, default=200)
+    ap.add_argument("--realtime-only", action="store_true", help="only the real-time jitter part")
     args = ap.parse_args()
     d = args.domain
     res: dict = {"benchmark": "node_graph"}
 
+    if args.realtime_only:
+        args.sizes, skip = "", True
+    else:
+        skip = False
     res["pingpong_rt_per_s"] = pingpong(d)
     print(f"ping-pong (2 processes)          {res['pingpong_rt_per_s']:8.0f} round trips/s")
     res["lockstep"] = {}
-    for n in [int(v) for v in args.sizes.split(",")]:
+    for n in [int(v) for v in args.sizes.split(",") if v]:
         s = graph(n, args.duration, d + 1)
         t = s["timing"]
         per = -(-(n - 1) // launch.LOCALHOST_MAX_SEGMENT_PROCESSES)  # the launcher groups beyond the limit
@@ -92,7 +97,7 @@ def main() -> None:
         print(f"lockstep N={n:3d} ({n - 1:2d} segments, {procs:2d} procs)  {t['ticks_per_s']:6.0f} ticks/s  "
               f"({t['ticks_per_s'] / res['pingpong_rt_per_s']:.0%} of ping-pong), start-up {t['startup_s']:.1f} s")
     res["executors_n12"] = {}
-    for ex in ("events", "single"):
+    for ex in () if skip else ("events", "single"):
         t = graph(12, args.duration, d + 2, executor=ex)["timing"]
         res["executors_n12"][ex] = t["ticks_per_s"]
         print(f"lockstep N=12, {ex:6s} executor    {t['ticks_per_s']:8.0f} ticks/s")

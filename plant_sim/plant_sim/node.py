@@ -23,6 +23,7 @@ used; late and missed ticks are counted and published; `duration` is wall time.
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import math
 import sys
@@ -134,7 +135,9 @@ class PlantNode(Node):
         self.rejected = 0
         self.t_start = time.monotonic()
         self.last_progress = time.monotonic()
-        self.rt = {"late": 0, "missed": 0, "jitter": [], "t0": None, "last_index": 0}
+        # jitter percentiles over the last 10,000 ticks; the maximum over the run
+        self.rt = {"late": 0, "missed": 0, "jitter": collections.deque(maxlen=10_000), "max": 0.0,
+                   "t0": None, "prev": None}
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._watch, clock=steady)
         if self.mode == "realtime":
@@ -245,14 +248,14 @@ class PlantNode(Node):
         rt = self.rt
         if rt["t0"] is None:
             rt["t0"] = now
-        index = round((now - rt["t0"]) / self.dt)
-        if self.started and index > rt["last_index"] + 1:
-            rt["missed"] += index - rt["last_index"] - 1
-        lateness = now - (rt["t0"] + index * self.dt)
-        rt["jitter"].append(abs(lateness))
-        if abs(lateness) > 0.5 * self.dt:
-            rt["late"] += 1
-        rt["last_index"] = index
+        else:  # jitter: how far each interval is from the period; a gap of k periods missed k - 1 ticks
+            interval = now - rt["prev"]
+            rt["jitter"].append(abs(interval - self.dt))
+            rt["max"] = max(rt["max"], rt["jitter"][-1])
+            rt["missed"] += max(0, round(interval / self.dt) - 1)
+            if interval > 1.5 * self.dt:
+                rt["late"] += 1
+        rt["prev"] = now
         theta = np.array([self.latest[k][0] for k in range(self.K)])
         L = np.array([self.latest[k][1] for k in range(self.K)])
         t = self.tick * self.dt
@@ -275,7 +278,7 @@ class PlantNode(Node):
         j = np.array(self.rt["jitter"] or [0.0])
         return {"ticks": self.tick, "late": self.rt["late"], "missed": self.rt["missed"],
                 "jitter_p50_ms": float(np.percentile(j, 50) * 1e3), "jitter_p99_ms": float(np.percentile(j, 99) * 1e3),
-                "jitter_max_ms": float(j.max() * 1e3)}
+                "jitter_max_ms": float(self.rt["max"] * 1e3)}
 
     def _publish_diagnostics(self) -> None:
         stats = self.realtime_stats()
