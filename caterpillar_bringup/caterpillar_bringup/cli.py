@@ -14,9 +14,10 @@ USER_ERRORS = (config.ConfigError, *config.PARAMETER_ERRORS)
 
 
 def _user_errors():
+    from .bag.errors import BagError
     from .launch import LaunchError
 
-    return (*USER_ERRORS, LaunchError)
+    return (*USER_ERRORS, LaunchError, BagError)
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -71,8 +72,64 @@ def cmd_launch(args: argparse.Namespace) -> int:
                          nodes_per_process=args.nodes_per_process, input_timeout=args.input_timeout,
                          startup_timeout=args.startup_timeout,
                          executor=args.executor, progress=sys.stderr.isatty() and not args.json,
-                         log_dir=args.log_dir, subnet=args.subnet, extra_remaps=args.remap)
+                         log_dir=args.log_dir, subnet=args.subnet, extra_remaps=args.remap,
+                         record=args.record)
     print_summary({"config": cfg.name, **summary}, args.json)
+    return 0
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    import os
+
+    from . import launch, recorder
+
+    if args.domain is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(launch.validate_domain(args.domain))
+    argv = ["recorder", args.path, "--flush-period", str(args.flush_period)]
+    if args.topics:
+        argv += ["--topics", *args.topics]
+    if args.regex:
+        argv += ["--regex", args.regex]
+    recorder.main(argv + ["--ros-args", "-p", f"use_sim_time:={str(args.sim_time).lower()}"])
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from .bag import reader
+
+    if args.recover:
+        counts: dict[str, int] = {}
+        for _, ch, _ in reader.iter_intact(args.bag):
+            counts[ch.topic] = counts.get(ch.topic, 0) + 1
+        if args.json:
+            print(json.dumps({"path": args.bag, "intact_counts": counts}))
+        else:
+            print(f"{args.bag}: intact messages (recovered view)")
+            for topic, n in sorted(counts.items()):
+                print(f"  {topic:45s} {n:8d}")
+        return 0
+    bi = reader.info(args.bag)
+    if args.json:
+        print(json.dumps(bi.as_dict()))
+        return 0
+    print(f"Files:             {bi.path}")
+    print(f"Profile:           {bi.profile}")
+    print(f"Duration:          {bi.duration_s:.3f} s")
+    print(f"Start:             {bi.start_ns / 1e9:.9f}")
+    print(f"End:               {bi.end_ns / 1e9:.9f}")
+    print(f"Messages:          {bi.message_count}")
+    print("Topic information:")
+    for t in sorted(bi.topics.values(), key=lambda t: t.name):
+        print(f"  Topic: {t.name} | Type: {t.type} | Count: {t.count} | Serialization Format: cdr")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from .bag import reader
+
+    counts = reader.recover(args.bag, args.out)
+    print(json.dumps({"path": args.out, "counts": counts}) if args.json else
+          f"recovered {sum(counts.values())} messages on {len(counts)} topics into {args.out}")
     return 0
 
 
@@ -105,9 +162,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=("events", "single"), default="events", help="rclpy executor of the nodes")
     p.add_argument("--log-dir", help="folder for the params file and the nodes' logs (default: a temp folder)")
     p.add_argument("--subnet", action="store_true", help="discover beyond localhost")
+    p.add_argument("--record", metavar="PATH.mcap", help="record the run to MCAP (rosbag2 layout)")
     p.add_argument("--remap", action="append", default=[], metavar="NODE:FROM:=TO",
                    help="an extra remap rule for one node (plant or segment_<k>); it takes precedence over the chain wiring")
     p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("record", help="record topics to MCAP (rosbag2 layout) until Ctrl-C")
+    p.add_argument("path", help="output .mcap file")
+    p.add_argument("--topics", nargs="+", help="exactly these topics (default: /caterpillar/... and /clock)")
+    p.add_argument("--regex", help="topics matching this regular expression")
+    p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232)")
+    p.add_argument("--sim-time", action="store_true", help="log times on /clock (for lockstep runs)")
+    p.add_argument("--flush-period", type=float, default=0.5, help="seconds between chunk flushes")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("info", help="what a recording holds (like ros2 bag info)")
+    p.add_argument("bag")
+    p.add_argument("--recover", action="store_true", help="count the intact messages of a truncated file")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("recover", help="copy every intact message of a truncated recording into a new file")
+    p.add_argument("bag")
+    p.add_argument("out")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_recover)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's figures 4, 5, 7 and 9 and its claims")
     p.add_argument("--out", required=True, help="output folder for PNGs, results.json and results.md")

@@ -224,7 +224,8 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         nodes_per_process: int = 1, input_timeout: float = 10.0, startup_timeout: float = 60.0,
         executor: str = "events",
         progress: bool = False, log_dir: str | None = None, subnet: bool = False,
-        record_dt: float = 0.1, extra_remaps: list[str] | None = None) -> dict[str, Any]:
+        record_dt: float = 0.1, extra_remaps: list[str] | None = None,
+        record: str | None = None) -> dict[str, Any]:
     """Launch the graph, wait for the end of the run, and return the summary."""
     clock_mode = "realtime" if realtime else "lockstep"
     extra = _check_remaps(extra_remaps or [], cfg.n_oscillators)
@@ -240,8 +241,10 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-run-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     params_file = run_dir / "params.yaml"
-    params_file.write_text(yaml.safe_dump(node_parameters(cfg, clock_mode, input_timeout,
-                                                  startup_timeout=startup_timeout), sort_keys=False))
+    params = node_parameters(cfg, clock_mode, input_timeout, startup_timeout=startup_timeout)
+    if record:
+        params[f"{NAMESPACE}/plant"]["ros__parameters"]["expect_observers"] = 1
+    params_file.write_text(yaml.safe_dump(params, sort_keys=False))
 
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(chosen)
@@ -270,6 +273,10 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
     plant_remaps = [arg for rule in extra.get("plant", []) for arg in ("-r", rule)]
     children = [Child("plant", [py, "-m", "plant_sim.node", "--executor", executor] + ros + plant_remaps,
                       run_dir / "plant.log")]
+    if record:
+        children.append(Child("recorder", [py, "-m", "caterpillar_bringup.recorder", str(record), "--ros-args",
+                                           "-r", f"__ns:={NAMESPACE}", "-p", f"use_sim_time:={str(not realtime).lower()}"],
+                              run_dir / "recorder.log"))
     K = cfg.n_oscillators
     for start in range(0, K, nodes_per_process):
         group = list(range(start, min(K, start + nodes_per_process)))
@@ -308,7 +315,7 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
                 c = ch.proc.poll()
                 if c is None:
                     continue
-                if respawn and ch.restarts < 5 and c != 2 and monitor.last is not None:
+                if respawn and ch.indices and ch.restarts < 5 and c != 2 and monitor.last is not None:
                     ch.restarts += 1
                     print(f"caterpillar launch: {ch.name} exited with status {c}; respawning", file=sys.stderr)
                     ch.start(env, extra=_resume_args(ch, monitor.last, run_dir))
@@ -340,6 +347,8 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         summary["timing"] = {"startup_s": monitor.first_wall - t_launch, "run_wall_s": span,
                              "ticks_per_s": n_ticks / span if span > 0 else float("nan"),
                              "real_time_factor": cfg.duration / span if span > 0 else float("nan")}
+        if record:
+            summary["recording"] = str(record)
         summary["domain_id"] = chosen
         summary["log_dir"] = str(run_dir)
         return summary
@@ -388,7 +397,15 @@ def _sigterm_as_interrupt(signum, frame) -> None:
 
 
 def _stop(children: list[Child], interrupted: bool) -> None:
-    """SIGINT every child, then SIGTERM, then SIGKILL: nothing is left running."""
+    """SIGINT every child, then SIGTERM, then SIGKILL: nothing is left running.
+    The recorder goes last, once nothing else can publish."""
+    recorders = [c for c in children if c.name == "recorder"]
+    _stop_procs([c for c in children if c.name != "recorder"])
+    time.sleep(0.3 if recorders else 0.0)
+    _stop_procs(recorders)
+
+
+def _stop_procs(children: list[Child]) -> None:
     live = [c.proc for c in children if c.proc is not None and c.proc.poll() is None]
     for p in live:
         p.send_signal(signal.SIGINT)

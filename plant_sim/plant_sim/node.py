@@ -55,7 +55,10 @@ EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+# reliable (best-effort time sources still match) so a recorder keeps every tick
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EXIT_TIMEOUT, EXIT_DISCOVERY = 3, 4
 
 
@@ -89,6 +92,7 @@ class PlantNode(Node):
         self.declare_parameter("markers_every", 10)
         self.declare_parameter("clock_every", 1)
         self.declare_parameter("expect_state_subscribers", 0)
+        self.declare_parameter("expect_observers", 0)  # e.g. a recorder: must hear every topic from tick 0
 
         g = self._get
         n = int(g("segments"))
@@ -114,6 +118,7 @@ class PlantNode(Node):
         self.markers_every = max(1, int(g("markers_every")))
         self.clock_every = max(1, int(g("clock_every")))
         self.expect_state_subs = int(g("expect_state_subscribers"))
+        self.observers = int(g("expect_observers"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.shear_pubs = [self.create_publisher(SegmentShear, f"segment_{k}/shear", EXCHANGE_QOS)
@@ -122,7 +127,7 @@ class PlantNode(Node):
                                                     lambda m, k=k: self._on_phase(m, k), EXCHANGE_QOS)
                            for k in range(self.K)]
         self.state_pub = self.create_publisher(BodyState, "body/state", STATE_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, "body/markers", 10)
+        self.marker_pub = self.create_publisher(MarkerArray, "body/markers", MARKER_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.mode == "lockstep" else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(SetGrip, "set_grip", self._on_set_grip)
@@ -149,10 +154,20 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ graph
     def missing_peers(self) -> list[str]:
-        missing = [p.topic_name + " (no subscriber)" for p in self.shear_pubs if p.get_subscription_count() < 1]
+        obs = self.observers
+        missing = [p.topic_name + f" (fewer than {1 + obs} subscribers)" for p in self.shear_pubs
+                   if p.get_subscription_count() < 1 + obs]
         missing += [s.topic_name + " (no publisher)" for s in self.phase_subs if s.get_publisher_count() < 1]
-        if self.state_pub.get_subscription_count() < self.expect_state_subs:
-            missing.append(self.state_pub.topic_name + f" (fewer than {self.expect_state_subs} subscribers)")
+        for k, s in enumerate(self.phase_subs):  # the plant, the neighbours, the observers
+            want = 1 + (k > 0) + (k < self.K - 1) + obs
+            if obs and self.count_subscribers(s.topic_name) < want:
+                missing.append(s.topic_name + f" (fewer than {want} subscribers)")
+        # markers: only observers listen; /clock: every segment (sim time) and the observers
+        for pub, want in ((self.marker_pub, obs), (self.clock_pub, self.K + obs)):
+            if obs and pub is not None and pub.get_subscription_count() < want:
+                missing.append(pub.topic_name + f" (fewer than {want} subscribers)")
+        if self.state_pub.get_subscription_count() < self.expect_state_subs + obs:
+            missing.append(self.state_pub.topic_name + f" (fewer than {self.expect_state_subs + obs} subscribers)")
         return missing
 
     def _watch(self) -> None:

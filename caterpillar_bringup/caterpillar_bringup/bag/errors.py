@@ -1,0 +1,9 @@
+"""Errors of the bag package; each names the file (and the record) that broke."""
+
+
+class BagError(RuntimeError):
+    """A recording that cannot be written or read."""
+
+
+class SchemaError(BagError):
+    """A message type whose definition cannot be found or parsed."""

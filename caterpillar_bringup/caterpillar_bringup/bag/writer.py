@@ -1,0 +1,96 @@
+"""A rosbag2-layout MCAP writer (pure Python, no ROS).
+
+Profile `ros2`; one `ros2msg` schema per type with its full definition text;
+one `cdr` channel per topic with the metadata rosbag2 (Jazzy) writes:
+`offered_qos_profiles` (YAML list) and `topic_type_hash`. Chunks are short
+(flush() closes the current one), so a killed writer loses at most the chunk
+in progress.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import yaml
+from mcap.writer import CompressionType, Writer
+
+from . import schema
+from .errors import BagError
+
+LIBRARY = "caterpillar_bringup recorder"
+INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+
+def qos_yaml(profiles: list[dict[str, Any]]) -> str:
+    """rosbag2's `offered_qos_profiles` metadata: a YAML list of QoS mappings."""
+    return yaml.safe_dump(profiles, sort_keys=False, default_flow_style=False)
+
+
+def default_qos(reliability: str = "reliable", durability: str = "volatile", depth: int = 10) -> dict[str, Any]:
+    return {"history": "keep_last", "depth": depth, "reliability": reliability, "durability": durability,
+            "deadline": dict(INFINITE), "lifespan": dict(INFINITE), "liveliness": "automatic",
+            "liveliness_lease_duration": dict(INFINITE), "avoid_ros_namespace_conventions": False}
+
+
+class BagWriter:
+    def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, compression: str = "zstd") -> None:
+        self.path = Path(path)
+        if self.path.suffix != ".mcap":
+            raise BagError(f"recording path {self.path} must end in .mcap")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh: BinaryIO = open(self.path, "wb")
+        except OSError as exc:
+            raise BagError(f"cannot write recording {self.path}: {exc.strerror}") from None
+        comp = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}[compression]
+        self._w = Writer(self._fh, chunk_size=chunk_size, compression=comp)
+        self._w.start(profile="ros2", library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        self._closed = False
+
+    def add_topic(self, topic: str, type_name: str, qos_profiles: list[dict[str, Any]] | None = None,
+                  type_hash: str = "") -> int:
+        if topic in self.channels:
+            return self.channels[topic]
+        type_name = schema.normalize(type_name)
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._w.register_schema(
+                name=type_name, encoding="ros2msg", data=schema.schema_text(type_name).encode())
+        metadata = {"offered_qos_profiles": qos_yaml(qos_profiles or [default_qos()]),
+                    "topic_type_hash": type_hash}
+        cid = self._w.register_channel(topic=topic, message_encoding="cdr",
+                                       schema_id=self._schemas[type_name], metadata=metadata)
+        self.channels[topic] = cid
+        self.counts[topic] = 0
+        return cid
+
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """A schema copied verbatim (recovery)."""
+        return self._w.register_schema(name=name, encoding=encoding, data=data)
+
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
+        """A channel copied verbatim (recovery)."""
+        self.channels[topic] = self._w.register_channel(topic=topic, message_encoding=message_encoding,
+                                                        schema_id=schema_id, metadata=metadata)
+        self.counts[topic] = 0
+        return self.channels[topic]
+
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
+        self._w.add_message(channel_id=self.channels[topic], log_time=int(log_time), data=data,
+                            publish_time=int(log_time if publish_time is None else publish_time), sequence=0)
+        self.counts[topic] += 1
+
+    def flush(self) -> None:
+        """Close the current chunk and push it to disk."""
+        if not self._closed:
+            self._w.flush()
+            self._fh.flush()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._w.finish()
+            self._fh.close()

@@ -1,0 +1,183 @@
+"""Recordings: real MCAP files from a real run, read back by readers nobody here wrote."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from caterpillar_bringup.bag import reader, schema
+from caterpillar_bringup.bag.writer import BagWriter
+
+EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+
+
+def test_schema_text_has_every_dependency_once_depth_first():
+    text = schema.schema_text("caterpillar_msgs/msg/BodyState")
+    blocks = text.split("\n" + "=" * 80 + "\n")
+    names = [b.splitlines()[0] for b in blocks[1:]]
+    assert names == ["MSG: std_msgs/Header", "MSG: builtin_interfaces/Time"]
+    marker = schema.schema_text("visualization_msgs/msg/MarkerArray")
+    deps = [line for line in marker.splitlines() if line.startswith("MSG: ")]
+    assert len(deps) == len(set(deps)) and "MSG: visualization_msgs/Marker" == deps[0]
+    assert "MSG: geometry_msgs/Point" in deps and "MSG: builtin_interfaces/Duration" in deps
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rec")
+    bag = d / "run.mcap"
+    domain = 1 + (os.getpid() * 13 + 5) % 232
+    out = subprocess.run([EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", "3",
+                          "--record", str(bag), "--domain", str(domain), "--log-dir", str(d), "--json"],
+                         capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    return bag, json.loads(out.stdout)
+
+
+def test_lockstep_recording_holds_every_message(recorded_run):
+    bag, summary = recorded_run
+    bi = reader.info(bag)
+    n = 300  # ticks: 3 s at 10 ms
+    counts = {name: t.count for name, t in bi.topics.items()}
+    # by the schedule: states, shears and clocks for ticks 0..n; phases for 0..n+1; markers every 10 ticks
+    expected = {"/caterpillar/body/state": n + 1, "/clock": n + 1, "/caterpillar/body/markers": n // 10 + 1}
+    for k in range(4):
+        expected[f"/caterpillar/segment_{k}/shear"] = n + 1
+        expected[f"/caterpillar/segment_{k}/phase"] = n + 2
+    assert counts == expected
+    assert bi.profile == "ros2"
+
+
+def test_rosbags_reads_every_message_with_the_published_values(recorded_run):
+    from rosbags.highlevel import AnyReader
+
+    bag, summary = recorded_run
+    seen: dict[str, int] = {}
+    last_state = None
+    with AnyReader([bag]) as r:
+        for conn, _, raw in r.messages():
+            msg = r.deserialize(raw, conn.msgtype)
+            seen[conn.topic] = seen.get(conn.topic, 0) + 1
+            if conn.topic == "/caterpillar/body/state":
+                last_state = msg
+    assert sum(seen.values()) == reader.info(bag).message_count
+    assert last_state.tick == 300
+    np.testing.assert_allclose(last_state.position, summary["final_positions"], rtol=0, atol=0)
+    np.testing.assert_allclose(last_state.phase, summary["final_phases"], rtol=0, atol=0)
+
+
+def test_mcap_ros2_support_decodes_every_message(recorded_run):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    bag, _ = recorded_run
+    n, ticks = 0, []
+    with open(bag, "rb") as fh:
+        for _, ch, _, decoded in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            n += 1
+            if ch.topic == "/caterpillar/segment_2/phase":
+                ticks.append(decoded.tick)
+                assert 0 <= decoded.theta < 2 * np.pi and decoded.segment == 2
+    assert n == reader.info(bag).message_count
+    assert ticks == list(range(302))
+
+
+def test_channel_metadata_is_what_rosbag2_writes(recorded_run):
+    from mcap.reader import make_reader
+    import yaml
+
+    bag, _ = recorded_run
+    with open(bag, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    for ch in summary.channels.values():
+        assert ch.message_encoding == "cdr"
+        qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
+        # the graph does not carry a publisher's history, so rosbag2 (and we) write "unknown", depth 0
+        assert isinstance(qos, list) and qos and qos[0]["history"] in ("keep_last", "keep_all", "unknown")
+        assert set(qos[0]) >= {"depth", "deadline", "lifespan", "liveliness", "liveliness_lease_duration",
+                               "avoid_ros_namespace_conventions"}
+        assert ch.metadata["topic_type_hash"].startswith("RIHS01_") or ch.metadata["topic_type_hash"] == ""
+        if ch.topic.endswith("/phase"):
+            assert qos[0]["reliability"] == "reliable" and qos[0]["durability"] == "transient_local"
+    for s in summary.schemas.values():
+        assert s.encoding == "ros2msg" and s.name.count("/") == 2
+
+
+def test_a_killed_recorder_leaves_a_file_whose_chunks_all_recover(tmp_path):
+    """SIGKILL mid-run: every chunk written before is recovered (chunks close every 0.5 s)."""
+    domain = 1 + (os.getpid() * 17 + 9) % 232
+    bag = tmp_path / "killed.mcap"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    rec = subprocess.Popen([EXE, "record", str(bag), "--domain", str(domain), "--topics", "/chatter_state"],
+                           env=env, stderr=subprocess.PIPE)
+    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, "4.0"], env=env)
+    time.sleep(3.5)
+    rec.send_signal(signal.SIGKILL)
+    rec.wait()
+    pub.wait(timeout=30)
+    with pytest.raises(reader.BagError):
+        reader.info(bag)
+    counts = reader.recover(bag, tmp_path / "recovered.mcap")
+    got = reader.info(tmp_path / "recovered.mcap")
+    assert got.topics["/chatter_state"].count == counts["/chatter_state"]
+    # published at 100 Hz for about 3 s before the kill: at least 2 s of it survives
+    assert counts["/chatter_state"] >= 150
+    ticks = []
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([tmp_path / "recovered.mcap"]) as r:
+        for conn, _, raw in r.messages():
+            ticks.append(r.deserialize(raw, conn.msgtype).tick)
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))  # nothing lost inside what survived
+
+
+PUBLISHER = r"""
+import sys, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from caterpillar_msgs.msg import BodyState
+rclpy.init()
+node = rclpy.create_node("pub")
+pub = node.create_publisher(BodyState, "/chatter_state", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+while pub.get_subscription_count() < 1:
+    time.sleep(0.05)
+t0 = time.time(); i = 0
+while time.time() - t0 < float(sys.argv[1]):
+    pub.publish(BodyState(tick=i, position=[0.1 * i] * 12)); i += 1
+    time.sleep(0.01)
+"""
+
+
+@pytest.mark.parametrize("content,needle", [
+    (None, "no such file"), (b"", "empty file"), (b"not an mcap at all", "not an MCAP file"),
+])
+def test_bad_files_are_one_clear_line(tmp_path, content, needle):
+    path = tmp_path / "bad.mcap"
+    if content is not None:
+        path.write_bytes(content)
+    out = subprocess.run([EXE, "info", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert needle in out.stderr and len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+
+
+def test_a_truncated_file_is_refused_and_recovered(recorded_run, tmp_path):
+    bag, _ = recorded_run
+    data = bag.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    out = subprocess.run([EXE, "info", str(cut)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--recover" in out.stderr
+    counts = reader.recover(cut, tmp_path / "fixed.mcap")
+    assert 0 < sum(counts.values()) < reader.info(bag).message_count
+
+
+def test_writer_refuses_a_path_that_is_not_mcap(tmp_path):
+    with pytest.raises(Exception, match="must end in .mcap"):
+        BagWriter(tmp_path / "x.bag")
