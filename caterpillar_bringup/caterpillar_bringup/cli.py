@@ -6,6 +6,8 @@ import argparse
 import json
 import math
 import sys
+import tempfile
+from pathlib import Path
 from typing import Sequence
 
 from . import analysis, config, reference
@@ -15,9 +17,10 @@ USER_ERRORS = (config.ConfigError, *config.PARAMETER_ERRORS)
 
 def _user_errors():
     from .bag.errors import BagError
+    from .inspect_graph import InspectError
     from .launch import LaunchError
 
-    return (*USER_ERRORS, LaunchError, BagError)
+    return (*USER_ERRORS, LaunchError, BagError, InspectError)
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -133,6 +136,89 @@ def cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _domain(args) -> int | None:
+    from . import launch
+
+    return None if args.domain is None else launch.validate_domain(args.domain)
+
+
+def cmd_topics(args: argparse.Namespace) -> int:
+    from . import inspect_graph
+
+    rows = inspect_graph.topics(_domain(args), wait=args.wait)
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        for r in rows:
+            print(f"{r['topic']}  [{r['type']}]  publishers: {r['publishers']}  subscribers: {r['subscribers']}")
+    return 0
+
+
+def cmd_echo(args: argparse.Namespace) -> int:
+    from . import inspect_graph
+
+    inspect_graph.echo(args.topic, _domain(args), once=args.once, as_json=args.json, wait=args.wait,
+                       count=args.count)
+    return 0
+
+
+def cmd_hz(args: argparse.Namespace) -> int:
+    from . import inspect_graph
+
+    stats = inspect_graph.hz(args.topic, _domain(args), duration=args.duration, wait=args.wait)
+    if args.json:
+        print(json.dumps(stats))
+    return 0
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    from . import inspect_graph
+
+    nodes = inspect_graph.graph(_domain(args), wait=args.wait)
+    if args.dot:
+        text = inspect_graph.to_dot(nodes)
+        if args.dot == "-":
+            print(text, end="")
+        else:
+            Path(args.dot).write_text(text)
+    elif args.json:
+        print(json.dumps(nodes))
+    else:
+        for n in nodes:
+            print(n["node"])
+            for t in n["subscribes"]:
+                print(f"  <- {t}")
+            for t in n["publishes"]:
+                print(f"  -> {t}")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from . import replay
+
+    bag = args.bag
+    if args.recover:
+        from .bag import reader
+
+        fixed = Path(tempfile.mkdtemp(prefix="caterpillar-recover-")) / "recovered.mcap"
+        reader.recover(bag, fixed)
+        bag = str(fixed)
+    counts = replay.replay(bag, _domain(args), rate=args.rate, topics=args.topics, start=args.start,
+                           end=args.end, loop=args.loop)
+    print(f"replayed {sum(counts.values())} messages on {len(counts)} topics", file=sys.stderr)
+    return 0
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from . import replay
+
+    summary, series = replay.analyze(args.bag)
+    if args.plot:
+        replay.plot(series, args.plot, f"{Path(args.bag).name}: {summary['gait']}")
+    print_summary({"config": Path(args.bag).name, **summary}, args.json)
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from . import reproduce
 
@@ -187,6 +273,49 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_recover)
+
+    def live(name: str, text: str):
+        q = sub.add_parser(name, help=text)
+        q.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232) of the graph")
+        q.add_argument("--wait", type=float, default=5.0 if name in ("echo", "hz") else 1.5,
+                       help="seconds to wait for discovery")
+        return q
+
+    p = live("topics", "topics of a live graph: names, types, publisher and subscriber counts")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_topics)
+    p = live("echo", "print the messages of a topic")
+    p.add_argument("topic")
+    p.add_argument("--once", action="store_true", help="print one message and exit")
+    p.add_argument("--count", type=int, help="exit after this many messages")
+    p.add_argument("--json", action="store_true", help="one JSON object per message")
+    p.set_defaults(func=cmd_echo)
+    p = live("hz", "the rate of a topic")
+    p.add_argument("topic")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--json", action="store_true", help="print the final statistics as JSON")
+    p.set_defaults(func=cmd_hz)
+    p = live("graph", "every node with what it publishes and subscribes")
+    p.add_argument("--dot", metavar="FILE", help="write the topology as Graphviz dot (- for stdout)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_graph)
+
+    p = sub.add_parser("replay", help="republish a recording with its original timing")
+    p.add_argument("bag")
+    p.add_argument("--rate", type=float, default=1.0)
+    p.add_argument("--topics", nargs="+")
+    p.add_argument("--start", type=float, help="seconds from the start of the recording")
+    p.add_argument("--end", type=float, help="seconds from the start of the recording")
+    p.add_argument("--loop", action="store_true")
+    p.add_argument("--recover", action="store_true", help="replay what is intact in a truncated file")
+    p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232)")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("analyze", help="summary (and figures) of a recorded run, from the recording alone")
+    p.add_argument("bag")
+    p.add_argument("--plot", metavar="PNG", help="write distance, phase difference and phases to this PNG")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's figures 4, 5, 7 and 9 and its claims")
     p.add_argument("--out", required=True, help="output folder for PNGs, results.json and results.md")

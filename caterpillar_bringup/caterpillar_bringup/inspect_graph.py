@@ -1,0 +1,200 @@
+"""Inspecting a live graph: `caterpillar topics`, `echo`, `hz`, `graph`.
+
+Each tool is a short-lived rclpy node on the chosen domain. A topic that does
+not appear within the discovery wait is an error that names it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import sys
+import time
+from typing import Any
+
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+
+class InspectError(RuntimeError):
+    pass
+
+
+def message_class(type_name: str):
+    pkg, kind, name = type_name.split("/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ImportError, AttributeError):
+        raise InspectError(f"message type {type_name} is not installed here") from None
+
+
+def to_plain(msg: Any) -> Any:
+    """A ROS message as plain dicts/lists/numbers (for YAML-like or JSON printing)."""
+    if hasattr(msg, "get_fields_and_field_types"):
+        return {name: to_plain(getattr(msg, name)) for name in msg.get_fields_and_field_types()}
+    if isinstance(msg, (list, tuple)) or type(msg).__name__ == "ndarray" or type(msg).__name__ == "array":
+        return [to_plain(v) for v in msg]
+    if isinstance(msg, bytes):
+        return list(msg)
+    return msg
+
+
+class Tool:
+    def __init__(self, domain: int | None, name: str = "caterpillar_cli") -> None:
+        self.ctx = rclpy.Context()
+        kwargs = {"domain_id": domain} if domain is not None else {}
+        rclpy.init(args=[], context=self.ctx, **kwargs)
+        self.node = rclpy.create_node(name, context=self.ctx, start_parameter_services=False)
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def topic_type(self, topic: str, wait: float) -> str:
+        end = time.monotonic() + wait
+        while True:
+            types = dict(self.node.get_topic_names_and_types())
+            if topic in types:
+                return types[topic][0]
+            if time.monotonic() > end:
+                raise InspectError(f"topic {topic} does not exist (no publisher or subscriber seen in {wait:g} s)")
+            self.spin(0.1)
+
+    def subscribe(self, topic: str, callback, wait: float):
+        type_name = self.topic_type(topic, wait)
+        pubs = self.node.get_publishers_info_by_topic(topic)
+        reliable = pubs and all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
+        latched = pubs and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        return self.node.create_subscription(message_class(type_name), topic, callback, qos), type_name
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def topics(domain: int | None, wait: float = 1.5) -> list[dict[str, Any]]:
+    tool = Tool(domain)
+    try:
+        tool.spin(wait)
+        out = []
+        for name, types in sorted(tool.node.get_topic_names_and_types()):
+            out.append({"topic": name, "type": types[0], "publishers": tool.node.count_publishers(name),
+                        "subscribers": tool.node.count_subscribers(name)})
+        return out
+    finally:
+        tool.close()
+
+
+def echo(topic: str, domain: int | None, once: bool, as_json: bool, wait: float = 5.0,
+         count: int | None = None, out=sys.stdout) -> int:
+    tool = Tool(domain)
+    got = [0]
+
+    def on_msg(msg):
+        got[0] += 1
+        plain = to_plain(msg)
+        if as_json:
+            out.write(json.dumps(plain) + "\n")
+        else:
+            out.write(_yaml_like(plain) + "---\n")
+        out.flush()
+
+    try:
+        tool.subscribe(topic, on_msg, wait)
+        limit = 1 if once else count
+        while limit is None or got[0] < limit:
+            tool.ex.spin_once(timeout_sec=0.1)
+        return got[0]
+    finally:
+        tool.close()
+
+
+def hz(topic: str, domain: int | None, duration: float | None = None, wait: float = 5.0,
+       window: int = 10000, out=sys.stdout) -> dict[str, float]:
+    tool = Tool(domain)
+    stamps: list[float] = []
+    try:
+        tool.subscribe(topic, lambda _m: stamps.append(time.monotonic()), wait)
+        start = time.monotonic()
+        next_print = start + 1.0
+        while duration is None or time.monotonic() - start < duration:
+            tool.ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() >= next_print and len(stamps) > 1:
+                s = _rate(stamps[-window:])
+                out.write(f"average rate: {s['rate_hz']:.3f}\n\tmin: {s['min_s']:.4f}s max: {s['max_s']:.4f}s "
+                          f"std dev: {s['std_s']:.5f}s window: {s['window']}\n")
+                out.flush()
+                next_print += 1.0
+        if len(stamps) < 2:
+            raise InspectError(f"topic {topic}: fewer than two messages in {duration:g} s")
+        return _rate(stamps[-window:])
+    finally:
+        tool.close()
+
+
+def _rate(stamps: list[float]) -> dict[str, float]:
+    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+    mean = sum(gaps) / len(gaps)
+    std = math.sqrt(sum((g - mean) ** 2 for g in gaps) / len(gaps))
+    return {"rate_hz": 1.0 / mean if mean > 0 else float("inf"), "min_s": min(gaps), "max_s": max(gaps),
+            "std_s": std, "window": len(stamps)}
+
+
+def graph(domain: int | None, wait: float = 1.5) -> list[dict[str, Any]]:
+    tool = Tool(domain)
+    try:
+        tool.spin(wait)
+        nodes = []
+        for name, ns in sorted(tool.node.get_node_names_and_namespaces(), key=lambda n: (n[1], n[0])):
+            if name == tool.node.get_name() and ns == "/":
+                continue
+            pubs = sorted(t for t, _ in tool.node.get_publisher_names_and_types_by_node(name, ns))
+            subs = sorted(t for t, _ in tool.node.get_subscriber_names_and_types_by_node(name, ns))
+            nodes.append({"node": f"{ns.rstrip('/')}/{name}", "publishes": pubs, "subscribes": subs})
+        return nodes
+    finally:
+        tool.close()
+
+
+INFRA = {"/rosout", "/parameter_events"}
+
+
+def to_dot(nodes: list[dict[str, Any]]) -> str:
+    """Graphviz text: nodes as boxes, topics as ellipses, infrastructure topics left out."""
+    lines = ["digraph caterpillar {", "  rankdir=LR;", '  node [fontname="Helvetica"];']
+    topics = set()
+    for n in nodes:
+        lines.append(f'  "{n["node"]}" [shape=box];')
+        for t in n["publishes"]:
+            if t not in INFRA:
+                topics.add(t)
+                lines.append(f'  "{n["node"]}" -> "{t}";')
+        for t in n["subscribes"]:
+            if t not in INFRA:
+                topics.add(t)
+                lines.append(f'  "{t}" -> "{n["node"]}";')
+    for t in sorted(topics):
+        lines.append(f'  "{t}" [shape=ellipse, fontsize=10];')
+    lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
+def _yaml_like(value: Any, indent: int = 0) -> str:
+    pad = "  " * indent
+    if isinstance(value, dict):
+        out = []
+        for k, v in value.items():
+            if isinstance(v, dict):
+                out.append(f"{pad}{k}:\n{_yaml_like(v, indent + 1)}")
+            else:
+                out.append(f"{pad}{k}: {json.dumps(v)}\n")
+        return "".join(out)
+    return f"{pad}{json.dumps(value)}\n"
