@@ -93,7 +93,8 @@ test: setup
 	$(ENV) $(VPY) -m pytest $(PYTEST_ARGS)
 
 demo: setup
-	$(ENV) caterpillar launch --config model_ii --segments 12 --duration 60
+	$(ENV) caterpillar launch --config model_ii --segments 12 --duration 60 --record bags/demo.mcap
+	$(ENV) caterpillar info bags/demo.mcap
 
 clean:
 	rm -rf $(BUILD) $(ROOT)/install

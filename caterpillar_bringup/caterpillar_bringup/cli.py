@@ -336,6 +336,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"caterpillar {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `caterpillar info BAG | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

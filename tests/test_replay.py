@@ -1,0 +1,118 @@
+"""Reading and replaying recordings: analyze, replay, and the live inspection tools."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from caterpillar_bringup import analysis, config, reference, replay
+from caterpillar_bringup.bag import reader
+from caterpillar_bringup.bag.writer import BagWriter
+
+EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+REF = Path(__file__).resolve().parents[1] / "bags" / "reference_model_ii.mcap"
+pytestmark = pytest.mark.ros
+
+
+def test_analyze_the_reference_recording_equals_the_reference_integrator():
+    # bags/reference_model_ii.mcap: caterpillar launch --config model_ii --segments 12 --duration 10 --record ...
+    summary, _ = replay.analyze(REF)
+    ref = analysis.summarize_trajectory(reference.simulate(config.load("model_ii", {"duration": 10.0})))
+    for key in ("distance_cm", "speed_cm_s", "phase_lag_rad"):
+        assert summary[key] == pytest.approx(ref[key], abs=1e-9), key
+    assert summary["gait"] == ref["gait"]
+    np.testing.assert_allclose(summary["final_positions"], ref["final_positions"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(summary["final_phases"], ref["final_phases"], rtol=0, atol=1e-9)
+
+
+def test_analyze_cli_json_and_plot(tmp_path):
+    png = tmp_path / "run.png"
+    out = subprocess.run([EXE, "analyze", str(REF), "--json", "--plot", str(png)], capture_output=True,
+                         text=True, timeout=120, check=True)
+    s = json.loads(out.stdout)
+    assert set(s) >= {"distance_cm", "speed_cm_s", "phase_lag_rad", "gait", "final_positions", "final_phases"}
+    assert png.read_bytes().startswith(b"\x89PNG") and png.stat().st_size > 20_000
+
+
+def test_a_bag_without_caterpillar_topics_and_unknown_topics_are_clear_errors(tmp_path):
+    bag = tmp_path / "other.mcap"
+    w = BagWriter(bag)
+    w.add_topic("/chatter", "std_msgs/msg/String")
+    w.write("/chatter", b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00", 1)
+    w.close()
+    out = subprocess.run([EXE, "analyze", str(bag)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "no /caterpillar/body/state" in out.stderr
+    out = subprocess.run([EXE, "replay", str(REF), "--topics", "/caterpillar/nothing", "--domain", "3"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "/caterpillar/nothing" in out.stderr and "Traceback" not in out.stderr
+    out = subprocess.run([EXE, "replay", str(REF), "--rate", "0", "--domain", "3"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2 and "--rate" in out.stderr
+
+
+def test_replay_is_complete_and_keeps_the_timing(ros_domain):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from caterpillar_msgs.msg import BodyState
+
+    from .test_graph import Probe
+
+    probe = Probe(ros_domain)
+    arrivals: list[tuple[float, int]] = []
+    probe.node.create_subscription(
+        BodyState, "/caterpillar/body/state", lambda m: arrivals.append((time.monotonic(), m.tick)),
+        QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    rate = 2.0
+    proc = subprocess.Popen([EXE, "replay", str(REF), "--rate", str(rate), "--domain", str(ros_domain),
+                             "--topics", "/caterpillar/body/state", "/clock"], stderr=subprocess.PIPE, text=True)
+    try:
+        probe.spin_until(lambda: proc.poll() is not None, 60)
+        probe.spin_until(lambda: len(arrivals) >= 1001, 10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        probe.close()
+    assert proc.returncode == 0, proc.stderr.read()
+    ticks = [t for _, t in arrivals]
+    assert sorted(ticks) == list(range(1001))  # every body state, once
+    # ticks 500..1000 were recorded over 5 s; at rate 2 they arrive over about 2.5 s
+    # (the first ticks may come as a burst while the subscription matches: transient-local history)
+    at = {tick: t for t, tick in arrivals}
+    span = at[1000] - at[500]
+    assert 2.0 < span < 3.2, span
+
+
+def test_live_tools_on_a_looping_replay(ros_domain):
+    proc = subprocess.Popen([EXE, "replay", str(REF), "--domain", str(ros_domain), "--loop"],
+                            stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.5)
+        # echo and hz see the replayed messages
+        echo = subprocess.run([EXE, "echo", "/caterpillar/body/state", "--once", "--json", "--domain",
+                               str(ros_domain)], capture_output=True, text=True, timeout=60)
+        assert echo.returncode == 0, echo.stderr
+        assert "tick" in json.loads(echo.stdout.splitlines()[0])
+        hz = subprocess.run([EXE, "hz", "/caterpillar/body/state", "--duration", "1.5", "--json", "--domain",
+                             str(ros_domain)], capture_output=True, text=True, timeout=60)
+        assert hz.returncode == 0, hz.stderr
+        assert json.loads(hz.stdout.splitlines()[-1])["rate_hz"] > 50
+        out = subprocess.run([EXE, "graph", "--dot", "-", "--domain", str(ros_domain)], capture_output=True,
+                             text=True, timeout=60, check=True)
+        topics = subprocess.run([EXE, "topics", "--json", "--domain", str(ros_domain)], capture_output=True,
+                                text=True, timeout=60, check=True)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert out.stdout.startswith("digraph caterpillar {")
+    assert '"/replay" -> "/caterpillar/segment_3/phase";' in out.stdout
+    rows = {r["topic"]: r for r in json.loads(topics.stdout)}
+    assert rows["/caterpillar/body/state"]["type"] == "caterpillar_msgs/msg/BodyState"
+    assert rows["/caterpillar/body/state"]["publishers"] == 1
