@@ -39,11 +39,21 @@ def recorded_run(tmp_path_factory):
                           "--record", str(bag), "--domain", str(domain), "--log-dir", str(d), "--json"],
                          capture_output=True, text=True, timeout=180)
     assert out.returncode == 0, out.stderr
-    return bag, json.loads(out.stdout)
+    return bag, json.loads(out.stdout), d
+
+
+def _reported(log_dir: Path) -> dict[str, int]:
+    """What the nodes say they published (their last stderr lines)."""
+    out: dict[str, int] = {}
+    for log in log_dir.glob("*.log"):
+        for line in log.read_text(errors="replace").splitlines():
+            if line.startswith("published "):
+                out.update(json.loads(line[len("published "):]))
+    return out
 
 
 def test_lockstep_recording_holds_every_message(recorded_run):
-    bag, summary = recorded_run
+    bag, summary, log_dir = recorded_run
     bi = reader.info(bag)
     n = 300  # ticks: 3 s at 10 ms
     counts = {name: t.count for name, t in bi.topics.items()}
@@ -53,13 +63,14 @@ def test_lockstep_recording_holds_every_message(recorded_run):
         expected[f"/caterpillar/segment_{k}/shear"] = n + 1
         expected[f"/caterpillar/segment_{k}/phase"] = n + 2
     assert counts == expected
+    assert counts == _reported(log_dir)  # ... and what every node reports having published
     assert bi.profile == "ros2"
 
 
 def test_rosbags_reads_every_message_with_the_published_values(recorded_run):
     from rosbags.highlevel import AnyReader
 
-    bag, summary = recorded_run
+    bag, summary, _ = recorded_run
     seen: dict[str, int] = {}
     last_state = None
     with AnyReader([bag]) as r:
@@ -78,7 +89,7 @@ def test_mcap_ros2_support_decodes_every_message(recorded_run):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    bag, _ = recorded_run
+    bag, _, _ = recorded_run
     n, ticks = 0, []
     with open(bag, "rb") as fh:
         for _, ch, _, decoded in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
@@ -94,7 +105,7 @@ def test_channel_metadata_is_what_rosbag2_writes(recorded_run):
     from mcap.reader import make_reader
     import yaml
 
-    bag, _ = recorded_run
+    bag, _, _ = recorded_run
     with open(bag, "rb") as fh:
         summary = make_reader(fh).get_summary()
     for ch in summary.channels.values():
@@ -168,7 +179,7 @@ def test_bad_files_are_one_clear_line(tmp_path, content, needle):
 
 
 def test_a_truncated_file_is_refused_and_recovered(recorded_run, tmp_path):
-    bag, _ = recorded_run
+    bag, _, _ = recorded_run
     data = bag.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) * 2 // 3])
@@ -181,3 +192,20 @@ def test_a_truncated_file_is_refused_and_recovered(recorded_run, tmp_path):
 def test_writer_refuses_a_path_that_is_not_mcap(tmp_path):
     with pytest.raises(Exception, match="must end in .mcap"):
         BagWriter(tmp_path / "x.bag")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_finish_a_complete_file(tmp_path, sig):
+    domain = 1 + (os.getpid() * 19 + int(sig)) % 232
+    bag = tmp_path / "stopped.mcap"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    rec = subprocess.Popen([EXE, "record", str(bag), "--domain", str(domain), "--topics", "/chatter_state"],
+                           env=env, stderr=subprocess.PIPE, text=True)
+    pub = subprocess.run([sys.executable, "-c", PUBLISHER, "1.5"], env=env, timeout=60)
+    assert pub.returncode == 0
+    time.sleep(0.5)
+    rec.send_signal(sig)
+    _, err = rec.communicate(timeout=30)
+    bi = reader.info(bag)  # has a summary: the writer finished
+    assert bi.topics["/chatter_state"].count >= 100
+    assert f'"/chatter_state": {bi.topics["/chatter_state"].count}' in err  # what the recorder says it wrote

@@ -58,6 +58,24 @@ def test_a_bag_without_caterpillar_topics_and_unknown_topics_are_clear_errors(tm
     assert out.returncode == 2 and "--rate" in out.stderr
 
 
+def test_a_corrupted_recording_is_a_clear_error_and_recovers(tmp_path):
+    from mcap.reader import make_reader
+
+    with open(REF, "rb") as fh:
+        chunk = make_reader(fh).get_summary().chunk_indexes[1]  # every chunk holds body states
+    data = bytearray(REF.read_bytes())
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    for i in range(middle, middle + 400):
+        data[i] ^= 0xFF
+    bad = tmp_path / "corrupt.mcap"
+    bad.write_bytes(bytes(data))
+    out = subprocess.run([EXE, "analyze", str(bad)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "corrupted data" in out.stderr and "Traceback" not in out.stderr
+    counts = reader.recover(bad, tmp_path / "fixed.mcap")
+    assert 0 < counts["/caterpillar/body/state"] < 1001
+    assert reader.info(tmp_path / "fixed.mcap").topics["/caterpillar/body/state"].count == counts["/caterpillar/body/state"]
+
+
 def test_replay_is_complete_and_keeps_the_timing(ros_domain):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -90,7 +108,7 @@ def test_replay_is_complete_and_keeps_the_timing(ros_domain):
     assert 2.0 < span < 3.2, span
 
 
-def test_live_tools_on_a_looping_replay(ros_domain):
+def test_live_tools_on_a_looping_replay(ros_domain, tmp_path):
     proc = subprocess.Popen([EXE, "replay", str(REF), "--domain", str(ros_domain), "--loop"],
                             stderr=subprocess.DEVNULL)
     try:
@@ -104,14 +122,15 @@ def test_live_tools_on_a_looping_replay(ros_domain):
                              str(ros_domain)], capture_output=True, text=True, timeout=60)
         assert hz.returncode == 0, hz.stderr
         assert json.loads(hz.stdout.splitlines()[-1])["rate_hz"] > 50
-        out = subprocess.run([EXE, "graph", "--dot", "-", "--domain", str(ros_domain)], capture_output=True,
-                             text=True, timeout=60, check=True)
+        out = subprocess.run([EXE, "graph", "--dot", "-", "--png", str(tmp_path / "graph.png"), "--domain",
+                              str(ros_domain)], capture_output=True, text=True, timeout=60, check=True)
         topics = subprocess.run([EXE, "topics", "--json", "--domain", str(ros_domain)], capture_output=True,
                                 text=True, timeout=60, check=True)
     finally:
         proc.kill()
         proc.wait()
     assert out.stdout.startswith("digraph caterpillar {")
+    assert (tmp_path / "graph.png").read_bytes().startswith(b"\x89PNG")
     assert '"/replay" -> "/caterpillar/segment_3/phase";' in out.stdout
     rows = {r["topic"]: r for r in json.loads(topics.stdout)}
     assert rows["/caterpillar/body/state"]["type"] == "caterpillar_msgs/msg/BodyState"

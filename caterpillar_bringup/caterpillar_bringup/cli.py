@@ -175,6 +175,8 @@ def cmd_graph(args: argparse.Namespace) -> int:
     from . import inspect_graph
 
     nodes = inspect_graph.graph(_domain(args), wait=args.wait)
+    if args.png:
+        inspect_graph.draw(nodes, args.png)
     if args.dot:
         text = inspect_graph.to_dot(nodes)
         if args.dot == "-":
@@ -183,6 +185,8 @@ def cmd_graph(args: argparse.Namespace) -> int:
             Path(args.dot).write_text(text)
     elif args.json:
         print(json.dumps(nodes))
+    elif args.png:
+        print(f"wrote {args.png}")
     else:
         for n in nodes:
             print(n["node"])
@@ -297,6 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_hz)
     p = live("graph", "every node with what it publishes and subscribes")
     p.add_argument("--dot", metavar="FILE", help="write the topology as Graphviz dot (- for stdout)")
+    p.add_argument("--png", metavar="FILE", help="draw the chain's topology to a PNG")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_graph)
 

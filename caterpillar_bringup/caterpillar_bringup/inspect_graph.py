@@ -187,6 +187,48 @@ def to_dot(nodes: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def draw(nodes: list[dict[str, Any]], path: str) -> None:
+    """A PNG of the chain: segment nodes in a row (tail to head), the plant and any others below;
+    an arrow from publisher to subscriber for every shared topic (infrastructure left out)."""
+    import re
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pos: dict[str, tuple[float, float]] = {}
+    segs = sorted((int(m.group(1)), n["node"]) for n in nodes if (m := re.search(r"segment_(\d+)$", n["node"])))
+    for k, name in segs:
+        pos[name] = (float(k), 1.0)
+    others = [n["node"] for n in nodes if n["node"] not in pos]
+    width = max(1, len(segs) - 1)
+    for i, name in enumerate(others):
+        pos[name] = (width * (i + 1) / (len(others) + 1), -1.0)
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(segs) + 2), 4))
+    pubs = {t: [n["node"] for n in nodes if t in n["publishes"]] for n in nodes for t in n["publishes"]}
+    for n in nodes:
+        for t in n["subscribes"]:
+            if t in INFRA:
+                continue
+            for src in pubs.get(t, []):
+                (x0, y0), (x1, y1) = pos[src], pos[n["node"]]
+                bend = 0.25 if y0 == y1 else 0.06  # both directions stay visible
+                ax.annotate("", xy=(x1, y1), xytext=(x0, y0),
+                            arrowprops=dict(arrowstyle="->", color="tab:red" if "shear" in t else "tab:blue",
+                                            lw=0.8, connectionstyle=f"arc3,rad={bend}", shrinkA=12, shrinkB=12))
+    for name, (x, y) in pos.items():
+        ax.text(x, y, name.split("/")[-1], ha="center", va="center", fontsize=8,
+                bbox=dict(boxstyle="round", fc="white", ec="0.4"))
+    ax.set_xlim(-1, width + 1)
+    ax.set_ylim(-1.8, 1.8)
+    ax.axis("off")
+    ax.set_title("node graph (blue: phase, red: shear, tail left, head right)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _yaml_like(value: Any, indent: int = 0) -> str:
     pad = "  " * indent
     if isinstance(value, dict):

@@ -32,7 +32,11 @@ def _messages(path: Path, topics: list[str] | None):
         for t in topics or []:
             if t not in known:
                 raise BagError(f"{path}: no topic {t} in this recording (it has {', '.join(sorted(known))})")
-        yield from mr.iter_messages(topics=topics, log_time_order=True)
+        try:
+            yield from mr.iter_messages(topics=topics, log_time_order=True)
+        except Exception as exc:  # a corrupted chunk: zstd, CRC or record errors from the reader
+            raise BagError(f"{path}: corrupted data ({type(exc).__name__}: {exc}); "
+                           "`caterpillar recover` keeps what is intact") from None
 
 
 def body_states(path: str | Path) -> list[Any]:
@@ -45,7 +49,13 @@ def body_states(path: str | Path) -> list[Any]:
     if STATE_TOPIC not in bi.topics:
         raise BagError(f"{path}: no {STATE_TOPIC} in this recording: nothing to analyse "
                        f"(topics: {', '.join(sorted(bi.topics)) or 'none'})")
-    return [deserialize_message(m.data, BodyState) for _, _, m in _messages(path, [STATE_TOPIC])]
+    out = []
+    for _, _, m in _messages(path, [STATE_TOPIC]):
+        try:
+            out.append(deserialize_message(m.data, BodyState))
+        except Exception as exc:
+            raise BagError(f"{path}: a {STATE_TOPIC} message at log time {m.log_time} does not decode: {exc}") from None
+    return out
 
 
 def analyze(path: str | Path, record_dt: float = 0.1) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

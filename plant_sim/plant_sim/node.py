@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import contextlib
 import math
 import sys
@@ -132,6 +133,7 @@ class PlantNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(SetGrip, "set_grip", self._on_set_grip)
 
+        self.published: collections.Counter = collections.Counter()  # per topic, reported at the end
         self.tick = 0
         self.started = False
         self.ready = False
@@ -315,8 +317,10 @@ class PlantNode(Node):
             msg.header.stamp = st
             msg.header.frame_id = "body"
             pub.publish(msg)
+            self.published[pub.topic_name] += 1
         if self.clock_pub is not None and tick % self.clock_every == 0:
             self.clock_pub.publish(ClockMsg(clock=st))
+            self.published[self.clock_pub.topic_name] += 1
 
     def _publish_state(self, r: BodyReading, tick: int, t: float, theta: np.ndarray) -> None:
         msg = BodyState(tick=tick, position=r.position.tolist(), velocity=r.velocity.tolist(),
@@ -326,8 +330,10 @@ class PlantNode(Node):
         msg.header.stamp = stamp(t) if self.mode == "lockstep" else self.get_clock().now().to_msg()
         msg.header.frame_id = "body"
         self.state_pub.publish(msg)
+        self.published[self.state_pub.topic_name] += 1
         if tick % self.markers_every == 0:
             self.marker_pub.publish(self._markers(r, msg.header.stamp))
+            self.published[self.marker_pub.topic_name] += 1
 
     def _markers(self, r: BodyReading, st: Time) -> MarkerArray:
         pts = [Point(x=float(x) / 100.0, y=0.0, z=0.0) for x in r.position]  # cm -> m for viewers
@@ -388,6 +394,7 @@ def main(args=None) -> None:
             except RunComplete:
                 node.get_logger().info(f"run complete at tick {node.tick}")
                 node.flush()
+                print("published " + json.dumps(dict(node.published)), file=sys.stderr, flush=True)
             except PlantFailure as exc:
                 node.get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)

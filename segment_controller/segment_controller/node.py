@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
 import sys
 import time
@@ -97,6 +98,7 @@ class SegmentNode(Node):
         self.front: dict[int, float] = {}
         self.latest = {"shear": 0.0, "rear": None, "front": None}
         self.rejected = 0
+        self.published = 0
 
         self.pub = self.create_publisher(SegmentPhase, "phase", EXCHANGE_QOS)
         self.subs = {"shear": self.create_subscription(SegmentShear, "shear", self._on_shear, EXCHANGE_QOS)}
@@ -223,6 +225,7 @@ class SegmentNode(Node):
         msg.theta = self.theta
         msg.resting_length = float(osc.resting_length(self.theta, self.params))
         self.pub.publish(msg)
+        self.published += 1
 
 
 @contextlib.contextmanager
@@ -271,6 +274,7 @@ def run_nodes(node_factories, args=None, executor: str = "events") -> int:
                 return EXIT_TIMEOUT
             finally:
                 for node in nodes:
+                    print("published " + json.dumps({node.pub.topic_name: node.published}), file=sys.stderr, flush=True)
                     node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
