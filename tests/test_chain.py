@@ -99,7 +99,6 @@ def test_segment_shear_sources():
 
 def _run_model_ii(integrator, dt, seconds=2.0):
     p = chain.ChainParams(alpha=layouts.alpha_for("model_ii", 12, 10.0), dt=dt, integrator=integrator)
-    rng = np.random.default_rng(0)
     state = chain.at_rest(np.full(11, 0.5))
     for n in range(int(round(seconds / 0.01))):
         L = 0.5 * (1 + 0.3 * (np.cos(np.linspace(0, 3, 11) + 3.14 * n * 0.01) - 1))

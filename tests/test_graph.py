@@ -7,7 +7,6 @@ ROS_DOMAIN_ID; probes are rclpy nodes in this process on the same domain.
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess

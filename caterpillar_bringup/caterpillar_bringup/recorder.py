@@ -15,7 +15,6 @@ import argparse
 import json
 import re
 import sys
-import time
 
 import rclpy
 from rclpy.clock import Clock, ClockType
