@@ -15,9 +15,9 @@ VERSION = 1
 MAX_PAYLOAD = 512
 HEADER = struct.Struct("<2sBBHH")  # sync, version, type, sequence, length
 
-HELLO, HELLO_ACK, COMMAND, SENSOR, HEARTBEAT, STATUS = 0x01, 0x02, 0x10, 0x11, 0x20, 0x30
+HELLO, HELLO_ACK, COMMAND, SENSOR, HEARTBEAT, STATUS, BODY = 0x01, 0x02, 0x10, 0x11, 0x20, 0x30, 0x40
 TYPES = {HELLO: "HELLO", HELLO_ACK: "HELLO_ACK", COMMAND: "COMMAND", SENSOR: "SENSOR",
-         HEARTBEAT: "HEARTBEAT", STATUS: "STATUS"}
+         HEARTBEAT: "HEARTBEAT", STATUS: "STATUS", BODY: "BODY"}
 
 MOTORS_ENABLED, COMMAND_TIMEOUT, AT_LIMIT, FAULT, BAD_FRAME_SEEN = 1, 2, 4, 8, 16
 
@@ -160,6 +160,17 @@ def pack_status(flags: int, bad_frames: int, last_command_seq: int) -> bytes:
 def unpack_status(p: bytes) -> tuple[int, int, int]:
     _need(p, 6, "STATUS")
     return struct.unpack("<HHH", p)
+
+
+def pack_body(positions) -> bytes:
+    positions = list(positions)
+    return struct.pack(f"<{len(positions)}f", *positions)
+
+
+def unpack_body(p: bytes) -> tuple[float, ...]:
+    if len(p) % 4:
+        raise ProtocolError(f"BODY payload has {len(p)} bytes, not a multiple of 4")
+    return struct.unpack(f"<{len(p) // 4}f", p)
 
 
 def _need(p: bytes, n: int, what: str) -> None:

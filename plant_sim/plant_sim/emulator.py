@@ -1,0 +1,175 @@
+"""An emulated motor-driver board of the 4-segment robot, behind a pseudo-terminal.
+
+It speaks plant_sim/PROTOCOL.md. Per segment, a back-drivable motor under PD
+control (torque and angle limits) winds the tendon: the RTS resting length is
+L = L_bar - r * angle. The body is the simulated chain (N = 5 masses, five
+prolegs, optional low-friction tape on segments 1 and 2). Each photoreflector
+reads offset + gain * shear of its mass, with noise, quantised to 12 bits.
+Without a COMMAND for `command_timeout` the board holds its angles (or relaxes:
+no torque) and raises the COMMAND_TIMEOUT flag. Emulator-only: a BODY frame
+(type 0x40, f32 mass positions) gives tests the ground truth.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import tty
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import chain, protocol as p
+from .backend import SimulatedChain
+
+@dataclass
+class RobotSpec:
+    n_segments: int = 4
+    L_bar: float = 0.5  # cm
+    radius: float = 0.05  # cm of tendon per rad of pulley
+    angle_min: float = 0.0
+    angle_max: float = 6.0  # rad: L from 0.5 down to 0.2 cm
+    kp: float = 400.0  # PD on the pulley angle (per unit inertia)
+    kd: float = 40.0
+    accel_max: float = 2000.0  # rad/s^2, the torque limit
+    p: float = 10.0
+    tape: bool = False  # low-friction tape on the prolegs of segments 1 and 2 (alpha_1 = alpha_2 = 0)
+    reading_offset: float = 2048.0
+    reading_gain: float = 400.0  # counts per g cm s^-2
+    noise: float = 2.0  # counts (std)
+    sensor_rate_hz: int = 200
+    command_timeout_ms: int = 250
+    relax_on_timeout: bool = False
+    firmware_version: int = 0x0100
+    seed: int = 0
+
+
+class RobotEmulator:
+    def __init__(self, spec: RobotSpec | None = None) -> None:
+        self.spec = s = spec or RobotSpec()
+        n = s.n_segments + 1
+        alpha = [s.p] * n
+        if s.tape:
+            alpha[1] = alpha[2] = 0.0
+        self.body = SimulatedChain(chain.ChainParams(alpha=tuple(alpha)))
+        self.angle = np.zeros(s.n_segments)
+        self.omega = np.zeros(s.n_segments)
+        self.target = np.zeros(s.n_segments)
+        self.rng = np.random.default_rng(s.seed)
+        self.decoder = p.Decoder()
+        self.seq = 0
+        self.last_command = None  # monotonic time
+        self.last_command_seq = 0
+        self.flags = p.MOTORS_ENABLED
+        self.commands = 0
+        self.t0 = time.monotonic()
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.port = os.ttyname(self.slave)
+        os.set_blocking(self.master, False)
+        self._stop = threading.Event()
+        self.thread: threading.Thread | None = None
+        self.body.start(self.lengths())
+
+    # ------------------------------------------------------------------ device model
+    def lengths(self) -> np.ndarray:
+        return self.spec.L_bar - self.spec.radius * self.angle
+
+    def _motors(self, dt: float) -> None:
+        s = self.spec
+        timed_out = self.last_command is None or time.monotonic() - self.last_command > s.command_timeout_ms / 1e3
+        if self.last_command is not None and timed_out:
+            self.flags |= p.COMMAND_TIMEOUT
+        if timed_out and s.relax_on_timeout:
+            acc = -s.kd * self.omega
+        else:
+            acc = s.kp * (self.target - self.angle) - s.kd * self.omega
+        acc = np.clip(acc, -s.accel_max, s.accel_max)
+        self.omega += dt * acc
+        self.angle += dt * self.omega
+        hit = (self.angle < s.angle_min) | (self.angle > s.angle_max)
+        self.angle = np.clip(self.angle, s.angle_min, s.angle_max)
+        self.omega[hit] = 0.0
+
+    def _send(self, msg_type: int, payload: bytes) -> None:
+        try:
+            os.write(self.master, p.encode(msg_type, self.seq, payload))
+        except (BlockingIOError, OSError):
+            return  # nobody reading: the bytes are dropped, as on a real line
+        self.seq = (self.seq + 1) & 0xFFFF
+
+    def _receive(self) -> None:
+        try:
+            data = os.read(self.master, 4096)
+        except (BlockingIOError, OSError):
+            return
+        for f in self.decoder.feed(data):
+            if f.type == p.HELLO:
+                self._send(p.HELLO_ACK, p.pack_hello_ack(p.HelloAck(
+                    p.VERSION, self.spec.firmware_version, self.spec.n_segments, self.spec.sensor_rate_hz,
+                    self.spec.command_timeout_ms)))
+            elif f.type == p.COMMAND:
+                try:
+                    angles = np.array(p.unpack_command(f.payload))
+                except p.ProtocolError:
+                    self.decoder.bad_frames += 1
+                    continue
+                if len(angles) != self.spec.n_segments or not np.all(np.isfinite(angles)):
+                    self.decoder.bad_frames += 1
+                    continue
+                clamped = np.clip(angles, self.spec.angle_min, self.spec.angle_max)
+                if np.any(clamped != angles):
+                    self.flags |= p.AT_LIMIT
+                self.target = clamped
+                self.last_command = time.monotonic()
+                self.last_command_seq = f.seq
+                self.flags &= ~p.COMMAND_TIMEOUT
+                self.commands += 1
+
+    def sensor_payload(self) -> bytes:
+        s = self.spec
+        r = self.body.read()
+        shear = r.friction_force[: s.n_segments]  # segment k's proleg: mass k
+        raw = s.reading_offset + s.reading_gain * shear + self.rng.normal(0, s.noise, s.n_segments)
+        readings = tuple(int(v) for v in np.clip(np.round(raw), 0, 4095))
+        flags = self.flags | (p.BAD_FRAME_SEEN if self.decoder.bad_frames else 0)
+        t_us = int((time.monotonic() - self.t0) * 1e6)
+        return p.pack_sensor(p.Sensor(t_us, tuple(float(a) for a in self.angle), readings, flags))
+
+    # ------------------------------------------------------------------ loop
+    def run(self, duration: float | None = None) -> None:
+        dt = self.body.params.dt
+        every = max(1, round(1.0 / (self.spec.sensor_rate_hz * dt)))
+        next_t = time.monotonic()
+        step = 0
+        start = next_t
+        while not self._stop.is_set() and (duration is None or time.monotonic() - start < duration):
+            self._receive()
+            self._motors(dt)
+            self.body.write(self.lengths())
+            self.body.update(dt)
+            step += 1
+            if step % every == 0:
+                self._send(p.SENSOR, self.sensor_payload())
+                self._send(p.BODY, p.pack_body(self.body.read().position))
+            if step % (every * self.spec.sensor_rate_hz) == 0:
+                self._send(p.STATUS, p.pack_status(self.flags, self.decoder.bad_frames, self.last_command_seq))
+            next_t += dt
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.1:  # far behind: do not try to catch up
+                next_t = time.monotonic()
+
+    def start(self) -> "RobotEmulator":
+        self.thread = threading.Thread(target=self.run, daemon=True)
+        self.thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self.thread is not None:
+            self.thread.join(timeout=2.0)
+        os.close(self.master)
+        os.close(self.slave)

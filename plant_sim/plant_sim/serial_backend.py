@@ -1,0 +1,194 @@
+"""The hardware backend: the robot's motor-driver board over a serial port (pyserial).
+
+Same interface as SimulatedChain (plant_sim.backend), real time only. Resting
+lengths are turned into pulley angles and readings into shear by a calibration
+(per segment: L = L_bar - radius * angle; per sensor: shear = (reading - offset) / gain),
+commands are clamped to the actuator range, bad frames are counted and dropped,
+and a board that stops reporting is an error that names the port.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import protocol as p
+from .backend import BodyReading
+from .errors import ParameterError
+
+
+class HardwareError(RuntimeError):
+    """The board is absent, incompatible or silent; the message names the port."""
+
+
+@dataclass
+class Calibration:
+    L_bar: list[float]  # per segment: resting length at angle 0 (cm)
+    radius: list[float]  # per segment: cm of tendon per rad
+    angle_min: list[float]
+    angle_max: list[float]
+    offset: list[float]  # per sensor: reading at zero shear (counts)
+    gain: list[float]  # per sensor: counts per g cm s^-2
+
+    @classmethod
+    def default(cls, n: int) -> "Calibration":
+        return cls([0.5] * n, [0.05] * n, [0.0] * n, [6.0] * n, [2048.0] * n, [400.0] * n)
+
+    def check(self, n: int) -> None:
+        for name in ("L_bar", "radius", "angle_min", "angle_max", "offset", "gain"):
+            values = getattr(self, name)
+            if len(values) != n:
+                raise ParameterError(f"calibration.{name}", values, f"needs {n} values (one per segment)")
+        if any(g == 0 for g in self.gain) or any(r <= 0 for r in self.radius):
+            raise ParameterError("calibration", self, "gains must be non-zero and radii > 0")
+
+
+@dataclass
+class LinkStats:
+    frames: int = 0
+    sensor_frames: int = 0
+    commands: int = 0
+    board_flags: int = 0
+    first_sensor_at: float | None = None
+    last_sensor_at: float | None = None
+    latencies: list[float] = field(default_factory=list)
+
+
+class SerialBackend:
+    def __init__(self, port: str, n_segments: int, calibration: Calibration | None = None,
+                 baudrate: int = 921600, handshake_timeout: float = 2.0, sensor_timeout: float = 0.5) -> None:
+        import serial  # pyserial
+
+        self.port_name = port
+        self.n = n_segments
+        self.n_masses = n_segments + 1
+        self.cal = calibration or Calibration.default(n_segments)
+        self.cal.check(n_segments)
+        self.sensor_timeout = sensor_timeout
+        try:
+            self.port = serial.Serial(port, baudrate=baudrate, timeout=0)
+        except (serial.SerialException, OSError) as exc:
+            raise HardwareError(f"cannot open serial port {port}: {exc}") from None
+        self.decoder = p.Decoder()
+        self.seq = 0
+        self.stats = LinkStats()
+        self.sensor: p.Sensor | None = None
+        self.positions = np.full(self.n_masses, np.nan)
+        self.L = np.full(self.n, np.nan)
+        self.alpha = np.full(self.n_masses, np.nan)  # unknown on hardware: the legs are what they are
+        self.t = 0.0
+        self.ack = self._handshake(handshake_timeout)
+
+    # ------------------------------------------------------------------ link
+    def _send(self, msg_type: int, payload: bytes) -> None:
+        try:
+            self.port.write(p.encode(msg_type, self.seq, payload))
+        except OSError as exc:
+            raise HardwareError(f"serial port {self.port_name}: write failed: {exc}") from None
+        self.seq = (self.seq + 1) & 0xFFFF
+
+    def _poll(self) -> list[p.Frame]:
+        try:
+            data = self.port.read(65536)
+        except OSError as exc:
+            raise HardwareError(f"serial port {self.port_name}: read failed: {exc}") from None
+        frames = self.decoder.feed(data) if data else []
+        self.stats.frames += len(frames)
+        for f in frames:
+            try:
+                if f.type == p.SENSOR:
+                    s = p.unpack_sensor(f.payload)
+                    if len(s.angles) != self.n:
+                        self.decoder.bad_frames += 1
+                        continue
+                    self.sensor = s
+                    now = time.monotonic()
+                    self.stats.sensor_frames += 1
+                    self.stats.last_sensor_at = now
+                    self.stats.first_sensor_at = self.stats.first_sensor_at or now
+                    self.stats.board_flags = s.status
+                elif f.type == p.BODY:
+                    pos = np.array(p.unpack_body(f.payload))
+                    if len(pos) == self.n_masses:
+                        self.positions = pos
+                elif f.type == p.STATUS:
+                    self.stats.board_flags = p.unpack_status(f.payload)[0]
+            except p.ProtocolError:
+                self.decoder.bad_frames += 1
+        return frames
+
+    def _handshake(self, timeout: float) -> p.HelloAck:
+        self._send(p.HELLO, p.pack_hello())
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for f in self._poll():
+                if f.type == p.HELLO_ACK:
+                    ack = p.unpack_hello_ack(f.payload)
+                    if ack.protocol_version != p.VERSION:
+                        raise HardwareError(f"board on {self.port_name} speaks protocol {ack.protocol_version}, "
+                                            f"this bridge {p.VERSION}")
+                    if ack.n_segments != self.n:
+                        raise HardwareError(f"board on {self.port_name} reports {ack.n_segments} segments, "
+                                            f"the configuration has {self.n}: refusing it")
+                    return ack
+            time.sleep(0.005)
+        raise HardwareError(f"no answer to HELLO from {self.port_name} within {timeout:g} s")
+
+    # ------------------------------------------------------------------ backend interface
+    def angles_for(self, L) -> np.ndarray:
+        c = self.cal
+        angles = (np.asarray(c.L_bar) - np.asarray(L, dtype=float)) / np.asarray(c.radius)
+        return np.clip(angles, c.angle_min, c.angle_max)
+
+    def start(self, resting_lengths) -> None:
+        self.write(resting_lengths)
+
+    def write(self, resting_lengths) -> None:
+        L = np.asarray(resting_lengths, dtype=float).reshape(-1)
+        if L.shape != (self.n,) or not np.all(np.isfinite(L)):
+            raise ParameterError("resting_lengths", list(L), f"need {self.n} finite values")
+        self._send(p.COMMAND, p.pack_command(self.angles_for(L)))
+        self.stats.commands += 1
+
+    def update(self, dt: float) -> None:
+        """Real time: take what the board has sent; a silent board is an error."""
+        self._poll()
+        self.t += dt
+        last = self.stats.last_sensor_at
+        if last is not None and time.monotonic() - last > self.sensor_timeout:
+            raise HardwareError(f"board on {self.port_name} silent for {time.monotonic() - last:.2f} s "
+                                f"(timeout {self.sensor_timeout:g} s)")
+
+    def wait_for_sensor(self, timeout: float = 1.0) -> p.Sensor:
+        deadline = time.monotonic() + timeout
+        n0 = self.stats.sensor_frames
+        while self.stats.sensor_frames == n0:
+            if time.monotonic() > deadline:
+                raise HardwareError(f"no SENSOR frame from {self.port_name} within {timeout:g} s")
+            self._poll()
+            time.sleep(0.001)
+        return self.sensor
+
+    def read(self) -> BodyReading:
+        if self.sensor is None:
+            raise HardwareError(f"no sensor report from {self.port_name} yet")
+        c = self.cal
+        angles = np.array(self.sensor.angles)
+        readings = np.array(self.sensor.readings, dtype=float)
+        shear = (readings - np.asarray(c.offset)) / np.asarray(c.gain)
+        L = np.asarray(c.L_bar) - np.asarray(c.radius) * angles
+        nan_m = np.full(self.n_masses, np.nan)
+        return BodyReading(t=self.t, segment_shear=shear, position=self.positions.copy(), velocity=nan_m.copy(),
+                           alpha=self.alpha.copy(), friction_coefficient=nan_m.copy(),
+                           friction_force=np.concatenate([shear, [np.nan]]), length=L, resting_length=L)
+
+    def set_alpha(self, mass: int, alpha: float) -> float:
+        raise ParameterError("alpha", alpha, "the robot's grip is mechanical (tape on the prolegs), not settable")
+
+    def close(self) -> None:
+        try:
+            self.port.close()
+        except OSError:
+            pass
