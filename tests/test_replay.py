@@ -121,10 +121,10 @@ def test_live_tools_on_a_looping_replay(ros_domain, tmp_path):
                              str(ros_domain)], capture_output=True, text=True, timeout=60)
         assert hz.returncode == 0, hz.stderr
         assert json.loads(hz.stdout.splitlines()[-1])["rate_hz"] > 50
-        out = subprocess.run([EXE, "graph", "--dot", "-", "--png", str(tmp_path / "graph.png"), "--domain",
-                              str(ros_domain)], capture_output=True, text=True, timeout=60, check=True)
-        topics = subprocess.run([EXE, "topics", "--json", "--domain", str(ros_domain)], capture_output=True,
-                                text=True, timeout=60, check=True)
+        out = subprocess.run([EXE, "graph", "--dot", "-", "--png", str(tmp_path / "graph.png"), "--wait", "4",
+                              "--domain", str(ros_domain)], capture_output=True, text=True, timeout=60, check=True)
+        topics = subprocess.run([EXE, "topics", "--json", "--wait", "4", "--domain", str(ros_domain)],
+                                capture_output=True, text=True, timeout=60, check=True)
     finally:
         proc.kill()
         proc.wait()

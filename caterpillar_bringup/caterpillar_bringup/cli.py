@@ -7,6 +7,7 @@ import json
 import math
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -16,11 +17,13 @@ USER_ERRORS = (config.ConfigError, *config.PARAMETER_ERRORS)
 
 
 def _user_errors():
+    from plant_sim.serial_backend import HardwareError
+
     from .bag.errors import BagError
     from .inspect_graph import InspectError
     from .launch import LaunchError
 
-    return (*USER_ERRORS, LaunchError, BagError, InspectError)
+    return (*USER_ERRORS, LaunchError, BagError, InspectError, HardwareError)
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -76,7 +79,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
                          startup_timeout=args.startup_timeout,
                          executor=args.executor, progress=sys.stderr.isatty() and not args.json,
                          log_dir=args.log_dir, subnet=args.subnet, extra_remaps=args.remap,
-                         record=args.record)
+                         record=args.record, hardware=args.hardware, calibration=args.calibration)
     print_summary({"config": cfg.name, **summary}, args.json)
     return 0
 
@@ -223,6 +226,44 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_emulate_robot(args: argparse.Namespace) -> int:
+    from plant_sim.emulator import RobotEmulator, RobotSpec
+
+    emu = RobotEmulator(RobotSpec(n_segments=args.segments, tape=args.tape, seed=args.seed,
+                                  relax_on_timeout=args.relax, noise=args.noise, corrupt_every=args.corrupt_every))
+    print(emu.port, flush=True)
+    print(f"emulated {args.segments}-segment board on {emu.port} (tape on segments 1-2: {args.tape}); Ctrl-C stops",
+          file=sys.stderr, flush=True)
+    emu.start()
+    try:
+        while emu.thread.is_alive():
+            time.sleep(0.2)
+    finally:
+        emu.stop()
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from plant_sim.serial_backend import Calibration, SerialBackend
+
+    cal = Calibration.default(args.segments)
+    hw = SerialBackend(args.port, args.segments, cal)
+    try:
+        readings = []
+        end = time.monotonic() + args.seconds
+        while time.monotonic() < end:
+            hw.write(cal.L_bar)  # at rest: full length, prolegs unloaded
+            readings.append(hw.wait_for_sensor().readings)
+        cal.offset = [float(v) for v in np.mean(readings, axis=0)]
+    finally:
+        hw.close()
+    cal.save(args.out)
+    print(f"offsets {', '.join(f'{v:.1f}' for v in cal.offset)} from {len(readings)} readings; wrote {args.out}")
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from . import reproduce
 
@@ -253,6 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", help="folder for the params file and the nodes' logs (default: a temp folder)")
     p.add_argument("--subnet", action="store_true", help="discover beyond localhost")
     p.add_argument("--record", metavar="PATH.mcap", help="record the run to MCAP (rosbag2 layout)")
+    p.add_argument("--hardware", metavar="PORT", help="drive the robot's motor-driver board on this serial port "
+                   "(real time; see plant_sim/PROTOCOL.md)")
+    p.add_argument("--calibration", metavar="YAML", help="calibration file for --hardware (caterpillar calibrate)")
     p.add_argument("--remap", action="append", default=[], metavar="NODE:FROM:=TO",
                    help="an extra remap rule for one node (plant or segment_<k>); it takes precedence over the chain wiring")
     p.set_defaults(func=cmd_launch)
@@ -321,6 +365,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="PNG", help="write distance, phase difference and phases to this PNG")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("emulate-robot", help="an emulated motor-driver board of the 4-segment robot on a pty")
+    p.add_argument("--segments", type=int, default=4, help="segments the board reports (default 4)")
+    p.add_argument("--tape", action="store_true", help="low-friction tape on segments 1 and 2 (inching)")
+    p.add_argument("--relax", action="store_true", help="relax the motors on command timeout instead of holding")
+    p.add_argument("--noise", type=float, default=2.0, help="photoreflector noise (counts, std)")
+    p.add_argument("--corrupt-every", type=int, default=0, metavar="N",
+                   help="fault injection: corrupt one byte of every N-th frame the board sends")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_emulate_robot)
+
+    p = sub.add_parser("calibrate", help="measure the photoreflector offsets at rest and write a calibration file")
+    p.add_argument("port")
+    p.add_argument("--segments", type=int, default=4)
+    p.add_argument("--seconds", type=float, default=1.0)
+    p.add_argument("--out", default="calibration.yaml")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's figures 4, 5, 7 and 9 and its claims")
     p.add_argument("--out", required=True, help="output folder for PNGs, results.json and results.md")

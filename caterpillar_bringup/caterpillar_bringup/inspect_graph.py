@@ -56,6 +56,13 @@ class Tool:
         while time.monotonic() < end:
             self.ex.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
 
+    def discover(self, wait: float) -> None:
+        """Spin `wait` seconds; on a slow machine keep going (up to 3x) until another node shows up."""
+        self.spin(wait)
+        end = time.monotonic() + 2 * wait
+        while time.monotonic() < end and len(self.node.get_node_names_and_namespaces()) <= 1:
+            self.spin(0.2)
+
     def topic_type(self, topic: str, wait: float) -> str:
         end = time.monotonic() + wait
         while True:
@@ -83,7 +90,7 @@ class Tool:
 def topics(domain: int | None, wait: float = 1.5) -> list[dict[str, Any]]:
     tool = Tool(domain)
     try:
-        tool.spin(wait)
+        tool.discover(wait)
         out = []
         for name, types in sorted(tool.node.get_topic_names_and_types()):
             out.append({"topic": name, "type": types[0], "publishers": tool.node.count_publishers(name),
@@ -151,7 +158,7 @@ def _rate(stamps: list[float]) -> dict[str, float]:
 def graph(domain: int | None, wait: float = 1.5) -> list[dict[str, Any]]:
     tool = Tool(domain)
     try:
-        tool.spin(wait)
+        tool.discover(wait)
         nodes = []
         for name, ns in sorted(tool.node.get_node_names_and_namespaces(), key=lambda n: (n[1], n[0])):
             if name == tool.node.get_name() and ns == "/":

@@ -139,12 +139,14 @@ class Monitor:
 
     domain: int
     every: int  # keep one sample every `every` ticks
+    n_masses: int = 0  # body states of another size are another graph's on the same domain: ignored
     samples: dict[int, Any] = field(default_factory=dict)
     last_tick: int = -1
     last: Any = None
     diagnostics: dict[str, float] | None = None
     first_wall: float | None = None  # monotonic time of the first and last body state
     last_wall: float | None = None
+    foreign: int = 0
 
     def start(self) -> None:
         import rclpy
@@ -177,6 +179,9 @@ class Monitor:
                 raise
 
     def _on_state(self, msg) -> None:
+        if self.n_masses and (len(msg.position) != self.n_masses or len(msg.phase) != self.n_masses - 1):
+            self.foreign += 1
+            return
         now = time.monotonic()
         if self.first_wall is None:
             self.first_wall = now
@@ -225,8 +230,9 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         executor: str = "events",
         progress: bool = False, log_dir: str | None = None, subnet: bool = False,
         record_dt: float = 0.1, extra_remaps: list[str] | None = None,
-        record: str | None = None) -> dict[str, Any]:
+        record: str | None = None, hardware: str | None = None, calibration: str | None = None) -> dict[str, Any]:
     """Launch the graph, wait for the end of the run, and return the summary."""
+    realtime = realtime or hardware is not None  # the robot runs on the wall clock
     clock_mode = "realtime" if realtime else "lockstep"
     extra = _check_remaps(extra_remaps or [], cfg.n_oscillators)
     if nodes_per_process < 1:
@@ -244,6 +250,12 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
     params = node_parameters(cfg, clock_mode, input_timeout, startup_timeout=startup_timeout)
     if record:
         params[f"{NAMESPACE}/plant"]["ros__parameters"]["expect_observers"] = 1
+    if hardware is not None:
+        if cfg.segments != 5:
+            raise LaunchError(f"--hardware drives the 4-segment robot: use a robot config (segments = 5), "
+                              f"not segments = {cfg.segments}")
+        params[f"{NAMESPACE}/plant"]["ros__parameters"].update(
+            {"backend": "serial", "port": str(hardware), "calibration": str(calibration or "")})
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
 
     env = dict(os.environ)
@@ -254,7 +266,7 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]  # the monitor too
 
     every = max(1, round(record_dt / cfg.control_dt))
-    monitor = Monitor(chosen, every)
+    monitor = Monitor(chosen, every, cfg.segments)
     monitor.start()
     if domain is None:  # an isolated domain: nobody else there
         time.sleep(0.3)
@@ -264,7 +276,7 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
             monitor.stop()
             chosen = pick_domain()
             env["ROS_DOMAIN_ID"] = str(chosen)
-            monitor = Monitor(chosen, every)
+            monitor = Monitor(chosen, every, cfg.segments)
             monitor.start()
             time.sleep(0.3)
 
@@ -338,6 +350,9 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         if monitor.last_tick < n_ticks or monitor.last is None:
             raise LaunchError(f"the monitor saw tick {monitor.last_tick} of {n_ticks}: the last body state was lost")
         summary = monitor.summary(cfg.control_dt)
+        if monitor.foreign:
+            print(f"caterpillar launch: warning: {monitor.foreign} body states of another graph on domain {chosen} "
+                  f"were ignored", file=sys.stderr)
         if realtime:
             deadline = time.monotonic() + 2.0
             while monitor.diagnostics is None and time.monotonic() < deadline:

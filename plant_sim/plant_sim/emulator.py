@@ -43,6 +43,7 @@ class RobotSpec:
     relax_on_timeout: bool = False
     firmware_version: int = 0x0100
     seed: int = 0
+    corrupt_every: int = 0  # fault injection: flip a byte in every n-th frame sent (0: never)
 
 
 class RobotEmulator:
@@ -93,8 +94,11 @@ class RobotEmulator:
         self.omega[hit] = 0.0
 
     def _send(self, msg_type: int, payload: bytes) -> None:
+        frame = bytearray(p.encode(msg_type, self.seq, payload))
+        if self.spec.corrupt_every and self.seq % self.spec.corrupt_every == 0:
+            frame[len(frame) // 2] ^= 0x5A
         try:
-            os.write(self.master, p.encode(msg_type, self.seq, payload))
+            os.write(self.master, bytes(frame))
         except (BlockingIOError, OSError):
             return  # nobody reading: the bytes are dropped, as on a real line
         self.seq = (self.seq + 1) & 0xFFFF

@@ -60,7 +60,18 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-EXIT_TIMEOUT, EXIT_DISCOVERY = 3, 4
+EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE = 3, 4, 5
+
+
+def _hardware_errors() -> tuple:
+    try:
+        from .serial_backend import HardwareError
+    except ImportError:  # pyserial missing: there is no hardware to fail
+        return ()
+    return (HardwareError,)
+
+
+HARDWARE_ERRORS = _hardware_errors()
 
 
 class RunComplete(Exception):
@@ -94,6 +105,9 @@ class PlantNode(Node):
         self.declare_parameter("clock_every", 1)
         self.declare_parameter("expect_state_subscribers", 0)
         self.declare_parameter("expect_observers", 0)  # e.g. a recorder: must hear every topic from tick 0
+        self.declare_parameter("backend", "sim")  # "sim" (the chain) or "serial" (the robot's board)
+        self.declare_parameter("port", "")
+        self.declare_parameter("calibration", "")  # YAML file (caterpillar calibrate); empty: defaults
 
         g = self._get
         n = int(g("segments"))
@@ -103,7 +117,18 @@ class PlantNode(Node):
         params = chain.ChainParams(alpha=tuple(alpha), m=float(g("m")), k=float(g("k")), c=float(g("c")),
                                    dt=float(g("dt")), integrator=g("integrator"),
                                    max_length=2.0 * float(g("L_bar")))
-        self.backend = SimulatedChain(params, g("shear_source"))
+        kind = g("backend")
+        if kind == "sim":
+            self.backend = SimulatedChain(params, g("shear_source"))
+        elif kind == "serial":
+            if g("clock_mode") != "realtime":
+                raise ParameterError("clock_mode", g("clock_mode"), "the serial backend runs in real time only")
+            from .serial_backend import Calibration, SerialBackend
+
+            cal = Calibration.load(g("calibration"), n - 1) if g("calibration") else None
+            self.backend = SerialBackend(g("port"), n - 1, cal)
+        else:
+            raise ParameterError("backend", kind, "choose one of sim, serial")
         self.n = n
         self.K = n - 1
         self.dt = float(g("control_dt"))
@@ -276,13 +301,18 @@ class PlantNode(Node):
         theta = np.array([self.latest[k][0] for k in range(self.K)])
         L = np.array([self.latest[k][1] for k in range(self.K)])
         t = self.tick * self.dt
-        if not self.started:
-            self.backend.start(L)
-            self.started = True
-        else:
-            self.backend.write(L)
-            self.backend.update(self.dt)
-        reading = self.backend.read()
+        try:
+            if not self.started:
+                self.backend.start(L)
+                self.started = True
+                if hasattr(self.backend, "wait_for_sensor"):
+                    self.backend.wait_for_sensor()
+            else:
+                self.backend.write(L)
+                self.backend.update(self.dt)
+            reading = self.backend.read()
+        except HARDWARE_ERRORS as exc:
+            raise PlantFailure(f"{self.get_fully_qualified_name()}: {exc}", EXIT_HARDWARE) from None
         self._publish_shear(reading, self.tick, t)
         self._publish_state(reading, self.tick, t, theta)
         self.tick += 1
@@ -293,7 +323,10 @@ class PlantNode(Node):
 
     def realtime_stats(self) -> dict:
         j = np.array(self.rt["jitter"] or [0.0])
-        return {"ticks": self.tick, "late": self.rt["late"], "missed": self.rt["missed"],
+        link = {}
+        if hasattr(self.backend, "decoder"):  # the serial link: frames dropped by the bridge
+            link = {"bad_frames": self.backend.decoder.bad_frames, "lost_frames": self.backend.decoder.lost_frames}
+        return {**link, "ticks": self.tick, "late": self.rt["late"], "missed": self.rt["missed"],
                 "jitter_p50_ms": float(np.percentile(j, 50) * 1e3), "jitter_p99_ms": float(np.percentile(j, 99) * 1e3),
                 "jitter_max_ms": float(self.rt["max"] * 1e3)}
 
@@ -302,7 +335,7 @@ class PlantNode(Node):
         status = DiagnosticStatus(level=DiagnosticStatus.OK if stats["missed"] == 0 else DiagnosticStatus.WARN,
                                   name=f"{self.get_fully_qualified_name()}: control loop",
                                   message=f"{stats['missed']} missed, {stats['late']} late of {stats['ticks']} ticks",
-                                  hardware_id="simulated_chain",
+                                  hardware_id=getattr(self.backend, "port_name", "simulated_chain"),
                                   values=[KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
                                           for k, v in stats.items()])
         arr = DiagnosticArray(status=[status])
@@ -378,6 +411,9 @@ def main(args=None) -> None:
         with _ros_context(argv):
             try:
                 node = PlantNode()
+            except HARDWARE_ERRORS as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                sys.exit(EXIT_HARDWARE)
             except ParameterError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 sys.exit(2)

@@ -33,6 +33,29 @@ class Calibration:
     gain: list[float]  # per sensor: counts per g cm s^-2
 
     @classmethod
+    def load(cls, path: str, n: int) -> "Calibration":
+        import yaml
+
+        try:
+            data = yaml.safe_load(open(path).read())
+            cal = cls(**{k: [float(v) for v in data[k]] for k in
+                         ("L_bar", "radius", "angle_min", "angle_max", "offset", "gain")})
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+            raise ParameterError("calibration", path, f"cannot read the calibration file: {exc}") from None
+        cal.check(n)
+        return cal
+
+    def save(self, path: str) -> None:
+        import dataclasses
+
+        import yaml
+
+        with open(path, "w") as fh:
+            fh.write("# caterpillar calibration: per segment L = L_bar - radius * angle (cm, rad);\n"
+                     "# per photoreflector shear = (reading - offset) / gain (g cm s^-2)\n")
+            yaml.safe_dump(dataclasses.asdict(self), fh, sort_keys=False)
+
+    @classmethod
     def default(cls, n: int) -> "Calibration":
         return cls([0.5] * n, [0.05] * n, [0.0] * n, [6.0] * n, [2048.0] * n, [400.0] * n)
 
@@ -79,6 +102,7 @@ class SerialBackend:
         self.L = np.full(self.n, np.nan)
         self.alpha = np.full(self.n_masses, np.nan)  # unknown on hardware: the legs are what they are
         self.t = 0.0
+        self.port.reset_input_buffer()  # a board that was already talking: start at a frame boundary
         self.ack = self._handshake(handshake_timeout)
 
     # ------------------------------------------------------------------ link
