@@ -1,0 +1,67 @@
+"""Benchmark: the serial link to the emulated board over a pseudo-terminal.
+
+* command-to-response latency: HELLO -> HELLO_ACK round trips (the board answers
+  within its 1 ms loop), p50 / p99;
+* command-to-sensor latency: from a COMMAND to the first SENSOR frame after it;
+* frames per second the bridge receives (SENSOR + BODY + STATUS) over 3 s.
+Prints a table, then one JSON object as the last line.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from plant_sim import protocol as p
+from plant_sim.serial_backend import SerialBackend
+
+EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+
+
+def main() -> None:
+    emu = subprocess.Popen([EXE, "emulate-robot"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    port = emu.stdout.readline().strip()
+    try:
+        hw = SerialBackend(port, 4)
+        hello = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            hw._send(p.HELLO, p.pack_hello())
+            got = False
+            while not got:
+                got = any(f.type == p.HELLO_ACK for f in hw._poll())
+            hello.append(time.perf_counter() - t0)
+        to_sensor = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            hw.write([0.4] * 4)
+            hw.wait_for_sensor()
+            to_sensor.append(time.perf_counter() - t0)
+        n0, t0 = hw.stats.frames, time.perf_counter()
+        while time.perf_counter() - t0 < 3.0:
+            hw._poll()
+            time.sleep(0.002)
+        fps = (hw.stats.frames - n0) / (time.perf_counter() - t0)
+        hw.close()
+    finally:
+        emu.send_signal(signal.SIGINT)
+        emu.wait(timeout=10)
+    h, s = np.array(hello) * 1e3, np.array(to_sensor) * 1e3
+    res = {"benchmark": "serial_link", "hello_rtt_ms": {"p50": float(np.median(h)), "p99": float(np.percentile(h, 99))},
+           "command_to_sensor_ms": {"p50": float(np.median(s)), "p99": float(np.percentile(s, 99))},
+           "frames_per_s": fps}
+    print(f"HELLO -> HELLO_ACK round trip   p50 {res['hello_rtt_ms']['p50']:.2f} ms, p99 {res['hello_rtt_ms']['p99']:.2f} ms")
+    print(f"COMMAND -> next SENSOR          p50 {res['command_to_sensor_ms']['p50']:.2f} ms, "
+          f"p99 {res['command_to_sensor_ms']['p99']:.2f} ms (sensor rate 200 Hz)")
+    print(f"frames received                 {fps:.0f} /s (SENSOR + BODY at 200 Hz each, STATUS at 1 Hz)")
+    print(json.dumps(res))
+
+
+if __name__ == "__main__":
+    main()
