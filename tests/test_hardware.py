@@ -135,12 +135,13 @@ def test_the_robot_moves_forward_with_an_anterograde_wave_and_is_recorded(config
     emu = EmulatorProcess(*tape)
     try:
         bag = tmp_path / "robot.mcap"
-        out = launch_robot(config, emu.port, ros_domain, tmp_path, "--record", str(bag))
+        # 30 s: the first ~10 s are the transient from random initial phases (fig. 7)
+        out = launch_robot(config, emu.port, ros_domain, tmp_path, "--record", str(bag), duration="30")
         assert out.returncode == 0, out.stderr
     finally:
         emu.stop()
     s = json.loads(out.stdout)
-    assert s["distance_cm"] > 0.3  # ground truth from the emulated body
+    assert s["distance_cm"] > 0.3 and s["speed_cm_s"] > 0  # ground truth from the emulated body
     assert s["phase_lag_rad"] > 0 and sum(v > 0 for v in s["pair_lags_rad"]) >= 2  # rear leads
     assert s["realtime"]["bad_frames"] <= 1  # at most a frame cut by opening the port mid-stream
     info = reader.info(bag)
