@@ -141,7 +141,7 @@ def test_the_robot_moves_forward_with_an_anterograde_wave_and_is_recorded(config
     finally:
         emu.stop()
     s = json.loads(out.stdout)
-    assert s["distance_cm"] > 0.3 and s["speed_cm_s"] > 0  # ground truth from the emulated body
+    assert s["distance_cm"] > 0.3 and s["speed_cm_s"] > 0, s  # ground truth from the emulated body
     assert s["phase_lag_rad"] > 0 and sum(v > 0 for v in s["pair_lags_rad"]) >= 2  # rear leads
     assert s["realtime"]["bad_frames"] <= 1  # at most a frame cut by opening the port mid-stream
     info = reader.info(bag)

@@ -183,6 +183,8 @@ class SegmentNode(Node):
             self._publish()
 
     def _realtime_tick(self) -> None:
+        if not self.running:  # the body has not started: hold the initial phase (as the reference does)
+            return
         self.theta = float(osc.step(self.theta, self.latest["rear"], self.latest["front"],
                                     self.latest["shear"], self.dt, self.params))
         self.tick += 1
