@@ -301,7 +301,6 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
                                      "--index", ",".join(map(str, group))] + ros + remaps,
                               run_dir / f"{name.replace(' ', '_')}.log", indices=tuple(group)))
 
-    interrupted = False
     main_thread = threading.current_thread() is threading.main_thread()
     old_handler = signal.getsignal(signal.SIGTERM) if main_thread else None
     if main_thread:
@@ -367,13 +366,10 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         summary["domain_id"] = chosen
         summary["log_dir"] = str(run_dir)
         return summary
-    except KeyboardInterrupt:
-        interrupted = True
-        raise
     finally:
         if bar is not None:
             bar.close()
-        _stop(children, interrupted)
+        _stop(children)
         monitor.stop()
         if main_thread:
             signal.signal(signal.SIGTERM, old_handler)
@@ -411,7 +407,7 @@ def _sigterm_as_interrupt(signum, frame) -> None:
     raise KeyboardInterrupt()
 
 
-def _stop(children: list[Child], interrupted: bool) -> None:
+def _stop(children: list[Child]) -> None:
     """SIGINT every child, then SIGTERM, then SIGKILL: nothing is left running.
     The recorder goes last, once nothing else can publish."""
     recorders = [c for c in children if c.name == "recorder"]

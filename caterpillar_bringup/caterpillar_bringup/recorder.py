@@ -24,15 +24,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .bag.errors import BagError
 from .bag.writer import BagWriter, INFINITE
+from .inspect_graph import InspectError, message_class
 
 DEFAULT_REGEX = r"^(/caterpillar/.*|/clock)$"
-
-
-def _message_type(type_name: str):
-    import importlib
-
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def _duration(d) -> dict:
@@ -86,8 +80,8 @@ class RecorderNode(Node):
             try:
                 self.writer.add_topic(topic, type_name, [qos_dict(q) for q in offered],
                                       type_hash if type_hash.startswith("RIHS01_") else "")
-                msg_type = _message_type(type_name)
-            except (BagError, ImportError, AttributeError, ValueError) as exc:
+                msg_type = message_class(type_name)
+            except (BagError, InspectError, ValueError) as exc:
                 self.get_logger().error(f"cannot record {topic} ({type_name}): {exc}")
                 self.subs[topic] = None
                 continue
