@@ -1,5 +1,6 @@
 """The serial bridge against the emulated board, over a real pseudo-terminal."""
 
+import contextlib
 import os
 import time
 
@@ -8,12 +9,12 @@ import pytest
 
 from plant_sim import protocol as p
 from plant_sim.emulator import RobotEmulator, RobotSpec
-from plant_sim.serial_backend import HardwareError, SerialBackend
+from plant_sim.serial_backend import HardwareError, IncompatibleBoard, LinkLost, SerialBackend
 
 
 @pytest.fixture
 def board():
-    emu = RobotEmulator(RobotSpec(seed=1)).start()
+    emu = RobotEmulator(RobotSpec(seed=1, backdrive=0.0)).start()  # a rigid motor: PD alone sets the angle
     yield emu
     emu.stop()
 
@@ -88,6 +89,124 @@ def test_a_silent_board_is_an_error_naming_the_port(board):
         hw.close()
 
 
+def test_the_tendon_back_drives_the_motor_by_the_predicted_droop():
+    # holding angle a against the body's push-back k * (L_bar - l) with l = L_bar - r * a, the PD settles
+    # where kp * (a_cmd - a) = backdrive * r * k * r * a:  a = a_cmd / (1 + backdrive * k * r^2 / kp)
+    spec = RobotSpec(seed=1, noise=0.0, backdrive=400.0)
+    emu = RobotEmulator(spec).start()
+    hw = SerialBackend(emu.port, 4)
+    try:
+        a_cmd = 4.0
+        for _ in range(200):  # 1 s at 200 Hz: settled
+            hw.write([spec.L_bar - spec.radius * a_cmd] * 4)
+            hw.wait_for_sensor()
+        k = emu.body.params.k
+        predicted = a_cmd / (1 + spec.backdrive * k * spec.radius ** 2 / spec.kp)  # 2.0 rad
+        np.testing.assert_allclose(hw.sensor.angles, [predicted] * 4, atol=0.05)
+    finally:
+        hw.close()
+        emu.stop()
+
+
+def test_relaxed_motors_let_the_body_spring_back_to_full_length():
+    spec = RobotSpec(seed=1, noise=0.0, relax_on_timeout=True)
+    emu = RobotEmulator(spec).start()
+    hw = SerialBackend(emu.port, 4)
+    try:
+        for _ in range(100):
+            hw.write([0.3] * 4)
+            hw.wait_for_sensor()
+        held = hw.read().resting_length
+        assert np.all(held < 0.33)  # contracted
+        # > the 250 ms command timeout: the motors relax and the tendon unwinds them; with no torque the
+        # angle decays as d(a)/dt = -(backdrive * k * r^2 / kd) a, a time constant of 2 s here
+        time.sleep(1.5)
+        for _ in range(50):  # past the frames the pty buffered while nobody read
+            hw.wait_for_sensor()
+        assert hw.stats.board_flags & p.COMMAND_TIMEOUT
+        assert np.all(hw.read().resting_length > held + 0.05), (held, hw.read().resting_length)
+    finally:
+        hw.close()
+        emu.stop()
+
+
+def test_a_board_that_comes_back_on_the_same_path_is_reconnected(tmp_path):
+    link = str(tmp_path / "robot")
+    first = RobotEmulator(RobotSpec(seed=1), link=link).start()
+    hw = SerialBackend(link, 4, reconnect_timeout=5.0, sensor_timeout=0.2)
+    second = None
+    try:
+        hw.wait_for_sensor()
+        first.stop()  # unplugged: the pty and the path are gone
+        assert not os.path.exists(link)
+        with pytest.raises(LinkLost, match="reconnecting"):
+            for _ in range(100):
+                hw.write([0.4] * 4)
+                hw.update(0.01)
+                time.sleep(0.01)
+        time.sleep(0.5)
+        second = RobotEmulator(RobotSpec(seed=2), link=link).start()  # plugged in again: a new pty
+        deadline = time.monotonic() + 4.0
+        while not hw.connected:
+            assert time.monotonic() < deadline, "not reconnected"
+            with contextlib.suppress(LinkLost):
+                hw.write([0.4] * 4)
+                hw.update(0.01)
+            time.sleep(0.01)
+        assert hw.stats.reconnects == 1 and hw.stats.down_s >= 0.5
+        for _ in range(20):
+            hw.write([0.4] * 4)
+            hw.wait_for_sensor()
+        assert second.commands >= 20  # the new board is the one driven
+        assert np.all(np.isfinite(hw.read().segment_shear))
+        assert hw.decoder.lost_frames == 0  # the sequence restarts with the new board: not counted as lost
+    finally:
+        hw.close()
+        if second is not None:
+            second.stop()
+
+
+def test_a_board_that_does_not_come_back_in_time_is_an_error(tmp_path):
+    link = str(tmp_path / "robot")
+    emu = RobotEmulator(RobotSpec(seed=1), link=link).start()
+    hw = SerialBackend(link, 4, reconnect_timeout=0.6, sensor_timeout=0.2)
+    try:
+        hw.wait_for_sensor()
+        emu.stop()
+        deadline = time.monotonic() + 5.0
+        with pytest.raises(HardwareError, match=f"{link}.*not back within 0.6 s") as err:
+            while time.monotonic() < deadline:
+                with contextlib.suppress(LinkLost):
+                    hw.write([0.4] * 4)
+                    hw.update(0.01)
+                time.sleep(0.01)
+        assert not isinstance(err.value, LinkLost)
+    finally:
+        hw.close()
+
+
+def test_a_board_that_comes_back_with_another_segment_count_is_refused(tmp_path):
+    link = str(tmp_path / "robot")
+    emu = RobotEmulator(RobotSpec(seed=1), link=link).start()
+    hw = SerialBackend(link, 4, reconnect_timeout=5.0, sensor_timeout=0.2)
+    other = None
+    try:
+        hw.wait_for_sensor()
+        emu.stop()
+        other = RobotEmulator(RobotSpec(n_segments=3), link=link).start()
+        deadline = time.monotonic() + 4.0
+        with pytest.raises(IncompatibleBoard, match="reports 3 segments"):
+            while time.monotonic() < deadline:
+                with contextlib.suppress(LinkLost):
+                    hw.write([0.4] * 4)
+                    hw.update(0.01)
+                time.sleep(0.01)
+    finally:
+        hw.close()
+        if other is not None:
+            other.stop()
+
+
 def test_commands_are_clamped_to_the_actuator_range(board):
     hw = SerialBackend(board.port, 4)
     try:
@@ -110,7 +229,7 @@ class EmulatorProcess:
         self.proc = subprocess.Popen([EXE, "emulate-robot", *args], stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, text=True)
         self.port = self.proc.stdout.readline().strip()
-        assert self.port.startswith("/dev/"), self.port
+        assert os.path.realpath(self.port).startswith("/dev/pts/"), self.port
 
     def stop(self):
         if self.proc.poll() is None:
@@ -185,6 +304,49 @@ def test_a_killed_board_is_a_clear_error_and_the_recording_is_intact(ros_domain,
     assert f"board on {emu.port} silent" in err or emu.port in err, err
     info = reader.info(bag)  # complete: the recorder was stopped cleanly
     assert info.topics["/caterpillar/body/state"].count > 100
+
+
+@pytest.mark.ros
+def test_with_reconnect_a_board_restarted_mid_run_is_found_again_and_the_run_goes_on(ros_domain, tmp_path):
+    from caterpillar_bringup.bag import reader
+    from tests.test_graph import wait_for_line
+
+    link = str(tmp_path / "robot")
+    emu = EmulatorProcess("--link", link)
+    assert emu.port == link
+    bag = tmp_path / "reconnect.mcap"
+    proc = subprocess.Popen([EXE, "launch", "--config", "robot_crawling", "--hardware", link, "--reconnect", "10",
+                             "--duration", "12", "--domain", str(ros_domain), "--log-dir", str(tmp_path),
+                             "--record", str(bag), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    again = None
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete")
+        time.sleep(3.0)
+        emu.proc.kill()  # SIGKILL: the path is left dangling, as an unplugged board's would be stale
+        time.sleep(1.5)
+        again = EmulatorProcess("--link", link, "--seed", "7")
+        out, err = proc.communicate(timeout=90)
+    finally:
+        for e in (emu, again):
+            if e is not None:
+                e.stop()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    rt = json.loads(out)["realtime"]
+    assert rt["reconnects"] == 1 and rt["link_down_ticks"] >= 100, rt  # >= 1 s of 10 ms ticks
+    log = (tmp_path / "plant.log").read_text()
+    assert "reconnecting" in log and "back (reconnect 1)" in log
+    from mcap.reader import make_reader  # an independent reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(bag, "rb") as fh:
+        ticks = [m.tick for _, _, _, m in make_reader(fh, decoder_factories=[DecoderFactory()])
+                 .iter_decoded_messages(topics=["/caterpillar/body/state"])]
+    gaps = [(a, b) for a, b in zip(ticks, ticks[1:]) if b != a + 1]
+    assert len(gaps) == 1 and gaps[0][1] - gaps[0][0] > 100, gaps  # one outage, then the run went on
+    assert sum(t < gaps[0][0] for t in ticks) > 100 and sum(t > gaps[0][1] for t in ticks) > 300
+    assert reader.info(bag).topics["/caterpillar/segment_0/shear"].count == len(ticks)
 
 
 @pytest.mark.ros

@@ -79,7 +79,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
                          startup_timeout=args.startup_timeout,
                          executor=args.executor, progress=sys.stderr.isatty() and not args.json,
                          log_dir=args.log_dir, subnet=args.subnet, extra_remaps=args.remap,
-                         record=args.record, hardware=args.hardware, calibration=args.calibration)
+                         record=args.record, hardware=args.hardware, calibration=args.calibration,
+                         reconnect=args.reconnect)
     print_summary({"config": cfg.name, **summary}, args.json)
     return 0
 
@@ -230,10 +231,13 @@ def cmd_emulate_robot(args: argparse.Namespace) -> int:
     from plant_sim.emulator import RobotEmulator, RobotSpec
 
     emu = RobotEmulator(RobotSpec(n_segments=args.segments, tape=args.tape, seed=args.seed,
-                                  relax_on_timeout=args.relax, noise=args.noise, corrupt_every=args.corrupt_every))
+                                  relax_on_timeout=args.relax, noise=args.noise, corrupt_every=args.corrupt_every,
+                                  **({} if args.backdrive is None else {"backdrive": args.backdrive})),
+                        link=args.link)
     print(emu.port, flush=True)
-    print(f"emulated {args.segments}-segment board on {emu.port} (tape on segments 1-2: {args.tape}); Ctrl-C stops",
-          file=sys.stderr, flush=True)
+    via = f" (-> {emu.pty})" if args.link else ""
+    print(f"emulated {args.segments}-segment board on {emu.port}{via} (tape on segments 1-2: {args.tape}); "
+          "Ctrl-C stops", file=sys.stderr, flush=True)
     emu.start()
     try:
         while emu.thread.is_alive():
@@ -297,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hardware", metavar="PORT", help="drive the robot's motor-driver board on this serial port "
                    "(real time; see plant_sim/PROTOCOL.md)")
     p.add_argument("--calibration", metavar="YAML", help="calibration file for --hardware (caterpillar calibrate)")
+    p.add_argument("--reconnect", type=float, default=0.0, metavar="SECONDS",
+                   help="--hardware: when the board stops answering, reopen the port and go on if it is back "
+                   "within SECONDS (default 0: stop the run with an error)")
     p.add_argument("--remap", action="append", default=[], metavar="NODE:FROM:=TO",
                    help="an extra remap rule for one node (plant or segment_<k>); it takes precedence over the chain wiring")
     p.set_defaults(func=cmd_launch)
@@ -373,6 +380,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", type=float, default=2.0, help="photoreflector noise (counts, std)")
     p.add_argument("--corrupt-every", type=int, default=0, metavar="N",
                    help="fault injection: corrupt one byte of every N-th frame the board sends")
+    p.add_argument("--backdrive", type=float, help="how much the tendon's tension back-drives the motors "
+                   "(0: rigid; default: plant_sim.emulator.RobotSpec)")
+    p.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the pty: a stable port name, "
+                   "so a restarted emulator is found again (launch --reconnect)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_emulate_robot)
 

@@ -230,7 +230,8 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         executor: str = "events",
         progress: bool = False, log_dir: str | None = None, subnet: bool = False,
         record_dt: float = 0.1, extra_remaps: list[str] | None = None,
-        record: str | None = None, hardware: str | None = None, calibration: str | None = None) -> dict[str, Any]:
+        record: str | None = None, hardware: str | None = None, calibration: str | None = None,
+        reconnect: float = 0.0) -> dict[str, Any]:
     """Launch the graph, wait for the end of the run, and return the summary."""
     realtime = realtime or hardware is not None  # the robot runs on the wall clock
     clock_mode = "realtime" if realtime else "lockstep"
@@ -255,7 +256,10 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
             raise LaunchError(f"--hardware drives the 4-segment robot: use a robot config (segments = 5), "
                               f"not segments = {cfg.segments}")
         params[f"{NAMESPACE}/plant"]["ros__parameters"].update(
-            {"backend": "serial", "port": str(hardware), "calibration": str(calibration or "")})
+            {"backend": "serial", "port": str(hardware), "calibration": str(calibration or ""),
+             "reconnect_timeout": float(reconnect)})
+    elif reconnect:
+        raise LaunchError("--reconnect is for --hardware: a simulated body has no link to lose")
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
 
     env = dict(os.environ)

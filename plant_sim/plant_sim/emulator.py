@@ -5,13 +5,23 @@ control (torque and angle limits) winds the tendon: the RTS resting length is
 L = L_bar - r * angle. The body is the simulated chain (N = 5 masses, five
 prolegs, optional low-friction tape on segments 1 and 2). Each photoreflector
 reads offset + gain * shear of its mass, with noise, quantised to 12 bits.
+The motors are back-drivable: the compressed body pushes back on the tendon
+(tension k * (L_bar - l), l the segment's actual length, k of eq. 2.1), a torque
+radius * tension that unwinds the pulley, so under load the angle droops below
+its command (by backdrive * k * r^2 / kp of it at rest) and relaxed motors let the
+body spring back to full length.
 Without a COMMAND for `command_timeout` the board holds its angles (or relaxes:
 no torque) and raises the COMMAND_TIMEOUT flag. Emulator-only: a BODY frame
 (type 0x40, f32 mass positions) gives tests the ground truth.
+
+The port is a new /dev/pts/N each time; `link` makes a stable symlink to it (like
+socat's link= or udev's /dev/serial/by-id), so a restarted board is found again
+at the same path.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
@@ -33,6 +43,7 @@ class RobotSpec:
     kp: float = 400.0  # PD on the pulley angle (per unit inertia)
     kd: float = 40.0
     accel_max: float = 2000.0  # rad/s^2, the torque limit
+    backdrive: float = 80.0  # pulley acceleration per unit tendon torque (rad/s^2 per g cm^2 s^-2); 0: rigid
     p: float = 10.0
     tape: bool = False  # low-friction tape on the prolegs of segments 1 and 2 (alpha_1 = alpha_2 = 0)
     reading_offset: float = 2048.0
@@ -47,7 +58,7 @@ class RobotSpec:
 
 
 class RobotEmulator:
-    def __init__(self, spec: RobotSpec | None = None) -> None:
+    def __init__(self, spec: RobotSpec | None = None, link: str | None = None) -> None:
         self.spec = s = spec or RobotSpec()
         n = s.n_segments + 1
         alpha = [s.p] * n
@@ -67,7 +78,15 @@ class RobotEmulator:
         self.t0 = time.monotonic()
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
-        self.port = os.ttyname(self.slave)
+        self.pty = os.ttyname(self.slave)
+        self.link = link
+        if link is not None:  # atomically, so a bridge never sees the path missing between two boards
+            tmp = f"{link}.{os.getpid()}.tmp"
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            os.symlink(self.pty, tmp)
+            os.replace(tmp, link)
+        self.port = link or self.pty  # what a bridge opens
         os.set_blocking(self.master, False)
         self._stop = threading.Event()
         self.thread: threading.Thread | None = None
@@ -86,6 +105,8 @@ class RobotEmulator:
             acc = -s.kd * self.omega
         else:
             acc = s.kp * (self.target - self.angle) - s.kd * self.omega
+        tension = self.body.params.k * np.maximum(s.L_bar - chain.lengths(self.body.state.x)[0], 0.0)
+        acc = acc - s.backdrive * s.radius * tension
         acc = np.clip(acc, -s.accel_max, s.accel_max)
         self.omega += dt * acc
         self.angle += dt * self.omega
@@ -175,5 +196,7 @@ class RobotEmulator:
         self._stop.set()
         if self.thread is not None:
             self.thread.join(timeout=2.0)
+        if self.link is not None and os.path.islink(self.link) and os.readlink(self.link) == self.pty:
+            os.unlink(self.link)  # the board is gone: so is its path (a later board may have taken it)
         os.close(self.master)
         os.close(self.slave)

@@ -18,6 +18,9 @@ longer than `input_timeout` is reported (which topic, which tick): exit 3.
 
 Realtime: a wall-clock timer at 1 / control_dt; the latest resting lengths are
 used; late and missed ticks are counted and published; `duration` is wall time.
+With backend:=serial a board that stops answering ends the run (exit 5), unless
+`reconnect_timeout` > 0: then the ticks while the link is down publish nothing,
+/diagnostics says ERROR, and the run goes on if the board is back in time.
 """
 
 from __future__ import annotations
@@ -63,15 +66,15 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
 EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE = 3, 4, 5
 
 
-def _hardware_errors() -> tuple:
+def _hardware_errors() -> tuple[tuple, tuple]:
     try:
-        from .serial_backend import HardwareError
+        from .serial_backend import HardwareError, LinkLost
     except ImportError:  # pyserial missing: there is no hardware to fail
-        return ()
-    return (HardwareError,)
+        return (), ()
+    return (HardwareError,), (LinkLost,)
 
 
-HARDWARE_ERRORS = _hardware_errors()
+HARDWARE_ERRORS, LINK_LOST = _hardware_errors()
 
 
 class RunComplete(Exception):
@@ -108,6 +111,7 @@ class PlantNode(Node):
         self.declare_parameter("backend", "sim")  # "sim" (the chain) or "serial" (the robot's board)
         self.declare_parameter("port", "")
         self.declare_parameter("calibration", "")  # YAML file (caterpillar calibrate); empty: defaults
+        self.declare_parameter("reconnect_timeout", 0.0)  # serial: s to wait for a lost board (0: fail at once)
 
         g = self._get
         n = int(g("segments"))
@@ -126,7 +130,7 @@ class PlantNode(Node):
             from .serial_backend import Calibration, SerialBackend
 
             cal = Calibration.load(g("calibration"), n - 1) if g("calibration") else None
-            self.backend = SerialBackend(g("port"), n - 1, cal)
+            self.backend = SerialBackend(g("port"), n - 1, cal, reconnect_timeout=float(g("reconnect_timeout")))
         else:
             raise ParameterError("backend", kind, "choose one of sim, serial")
         self.n = n
@@ -169,7 +173,8 @@ class PlantNode(Node):
         self.last_progress = time.monotonic()
         # jitter percentiles over the last 10,000 ticks; the maximum over the run
         self.rt = {"late": 0, "missed": 0, "jitter": collections.deque(maxlen=10_000), "max": 0.0,
-                   "t0": None, "prev": None}
+                   "t0": None, "prev": None, "link_down_ticks": 0}
+        self.link_down = False
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._watch, clock=steady)
         if self.mode == "realtime":
@@ -311,10 +316,23 @@ class PlantNode(Node):
                 self.backend.write(L)
                 self.backend.update(self.dt)
             reading = self.backend.read()
+        except LINK_LOST as exc:  # reconnecting: nothing sensed, nothing published this tick
+            reading = None
+            rt["link_down_ticks"] += 1
+            if not self.link_down:
+                self.link_down = True
+                self.get_logger().warning(f"tick {self.tick}: {exc}")
+                self._publish_diagnostics()
         except HARDWARE_ERRORS as exc:
             raise PlantFailure(f"{self.get_fully_qualified_name()}: {exc}", EXIT_HARDWARE) from None
-        self._publish_shear(reading, self.tick, t)
-        self._publish_state(reading, self.tick, t, theta)
+        if reading is not None:
+            if self.link_down:
+                self.link_down = False
+                self.get_logger().info(f"tick {self.tick}: link to {self.backend.port_name} back "
+                                       f"(reconnect {self.backend.stats.reconnects})")
+                self._publish_diagnostics()
+            self._publish_shear(reading, self.tick, t)
+            self._publish_state(reading, self.tick, t, theta)
         self.tick += 1
         # real time: `duration` is wall-clock seconds; ticks the loop could not keep up with are missed
         if self.duration and now - rt["t0"] >= self.duration:
@@ -324,17 +342,21 @@ class PlantNode(Node):
     def realtime_stats(self) -> dict:
         j = np.array(self.rt["jitter"] or [0.0])
         link = {}
-        if hasattr(self.backend, "decoder"):  # the serial link: frames dropped by the bridge
-            link = {"bad_frames": self.backend.decoder.bad_frames, "lost_frames": self.backend.decoder.lost_frames}
+        if hasattr(self.backend, "decoder"):  # the serial link: frames dropped by the bridge, outages
+            link = {"bad_frames": self.backend.decoder.bad_frames, "lost_frames": self.backend.decoder.lost_frames,
+                    "reconnects": self.backend.stats.reconnects, "link_down_ticks": self.rt["link_down_ticks"]}
         return {**link, "ticks": self.tick, "late": self.rt["late"], "missed": self.rt["missed"],
                 "jitter_p50_ms": float(np.percentile(j, 50) * 1e3), "jitter_p99_ms": float(np.percentile(j, 99) * 1e3),
                 "jitter_max_ms": float(self.rt["max"] * 1e3)}
 
     def _publish_diagnostics(self) -> None:
         stats = self.realtime_stats()
-        status = DiagnosticStatus(level=DiagnosticStatus.OK if stats["missed"] == 0 else DiagnosticStatus.WARN,
-                                  name=f"{self.get_fully_qualified_name()}: control loop",
-                                  message=f"{stats['missed']} missed, {stats['late']} late of {stats['ticks']} ticks",
+        level = DiagnosticStatus.OK if stats["missed"] == 0 else DiagnosticStatus.WARN
+        message = f"{stats['missed']} missed, {stats['late']} late of {stats['ticks']} ticks"
+        if self.link_down:
+            level, message = DiagnosticStatus.ERROR, f"link down, reconnecting; {message}"
+        status = DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name()}: control loop",
+                                  message=message,
                                   hardware_id=getattr(self.backend, "port_name", "simulated_chain"),
                                   values=[KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
                                           for k, v in stats.items()])

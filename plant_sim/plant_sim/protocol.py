@@ -90,6 +90,11 @@ class Decoder:
             self._last_seq = seq
             out.append(Frame(msg_type, seq, body[HEADER.size - 2:]))
 
+    def reset(self) -> None:
+        """A new connection: forget the partial frame and the sequence (the counters stay)."""
+        self._buf.clear()
+        self._last_seq = None
+
 
 # --------------------------------------------------------------------------- payloads
 

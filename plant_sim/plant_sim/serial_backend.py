@@ -5,12 +5,21 @@ lengths are turned into pulley angles and readings into shear by a calibration
 (per segment: L = L_bar - radius * angle; per sensor: shear = (reading - offset) / gain),
 commands are clamped to the actuator range, bad frames are counted and dropped,
 and a board that stops reporting is an error that names the port.
+
+Reconnect (`reconnect_timeout` > 0): a broken link (a read or write error, or no
+SENSOR for `sensor_timeout`) closes the port and raises LinkLost; each later call
+to write() or update() tries, at most every `retry_period`, to open the same path
+again and repeat the handshake (a board that was unplugged and plugged in, or
+rebooted). When that succeeds the run goes on; when the link stays down longer
+than `reconnect_timeout`, the call raises HardwareError. A stable path
+(/dev/serial/by-id/..., or the emulator's --link) is what makes "the same port"
+findable again.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,6 +30,14 @@ from .errors import ParameterError
 
 class HardwareError(RuntimeError):
     """The board is absent, incompatible or silent; the message names the port."""
+
+
+class LinkLost(HardwareError):
+    """The link is down and the backend is trying to get it back (reconnect_timeout > 0)."""
+
+
+class IncompatibleBoard(HardwareError):
+    """The board answered the handshake with another protocol version or segment count."""
 
 
 @dataclass
@@ -76,48 +93,117 @@ class LinkStats:
     board_flags: int = 0
     first_sensor_at: float | None = None
     last_sensor_at: float | None = None
-    latencies: list[float] = field(default_factory=list)
+    reconnects: int = 0
+    down_s: float = 0.0  # total time the link was down
 
 
 class SerialBackend:
     def __init__(self, port: str, n_segments: int, calibration: Calibration | None = None,
-                 baudrate: int = 921600, handshake_timeout: float = 2.0, sensor_timeout: float = 0.5) -> None:
+                 baudrate: int = 921600, handshake_timeout: float = 2.0, sensor_timeout: float = 0.5,
+                 reconnect_timeout: float = 0.0, retry_period: float = 0.25) -> None:
         import serial  # pyserial
 
+        self._serial = serial
         self.port_name = port
+        self.baudrate = baudrate
         self.n = n_segments
         self.n_masses = n_segments + 1
         self.cal = calibration or Calibration.default(n_segments)
         self.cal.check(n_segments)
         self.sensor_timeout = sensor_timeout
-        try:
-            self.port = serial.Serial(port, baudrate=baudrate, timeout=0)
-        except (serial.SerialException, OSError) as exc:
-            raise HardwareError(f"cannot open serial port {port}: {exc}") from None
+        self.reconnect_timeout = reconnect_timeout
+        self.retry_period = retry_period
         self.decoder = p.Decoder()
         self.seq = 0
         self.stats = LinkStats()
         self.sensor: p.Sensor | None = None
         self.positions = np.full(self.n_masses, np.nan)
-        self.L = np.full(self.n, np.nan)
         self.alpha = np.full(self.n_masses, np.nan)  # unknown on hardware: the legs are what they are
         self.t = 0.0
-        self.port.reset_input_buffer()  # a board that was already talking: start at a frame boundary
-        self.ack = self._handshake(handshake_timeout)
+        self.port = None
+        self.down_since: float | None = None  # the link is down (reconnecting) since then
+        self.down_reason = ""
+        self._next_retry = 0.0
+        self.ack = self._connect(handshake_timeout)
+
+    @property
+    def connected(self) -> bool:
+        return self.down_since is None
+
+    def _connect(self, handshake_timeout: float) -> p.HelloAck:
+        """Open the port and handshake; a fresh connection (decoder, last sensor report)."""
+        try:
+            self.port = self._serial.Serial(self.port_name, baudrate=self.baudrate, timeout=0)
+            self.port.reset_input_buffer()  # a board that was already talking: start at a frame boundary
+        except (self._serial.SerialException, OSError) as exc:
+            self.port = None
+            raise HardwareError(f"cannot open serial port {self.port_name}: {exc}") from None
+        self.decoder.reset()
+        self.sensor = None
+        self.stats.last_sensor_at = None
+        try:
+            return self._handshake(handshake_timeout)
+        except HardwareError:
+            self._close_port()
+            raise
+
+    def _lose(self, reason: str) -> None:
+        """The link broke: an error, or (reconnect enabled) LinkLost and retries from now on."""
+        self._close_port()
+        if self.reconnect_timeout <= 0:
+            raise HardwareError(reason)
+        if self.down_since is None:  # not a failed retry: the outage starts now
+            self.down_since = time.monotonic()
+            self.down_reason = reason
+        self._next_retry = self.down_since + self.retry_period
+        raise LinkLost(f"{reason}; reconnecting (for up to {self.reconnect_timeout:g} s)")
+
+    def _ensure_link(self) -> None:
+        if self.down_since is None:
+            return
+        now = time.monotonic()
+        down_for = now - self.down_since
+        if down_for > self.reconnect_timeout:
+            raise HardwareError(f"{self.down_reason}; not back within {self.reconnect_timeout:g} s")
+        if now < self._next_retry:
+            raise LinkLost(f"{self.port_name}: link down for {down_for:.1f} s")
+        try:
+            ack = self._connect(handshake_timeout=min(0.5, self.reconnect_timeout))
+            self.wait_for_sensor(timeout=0.5)
+        except IncompatibleBoard:
+            raise
+        except HardwareError as exc:
+            self._close_port()
+            self._next_retry = time.monotonic() + self.retry_period
+            raise LinkLost(f"{self.port_name}: link down for {down_for:.1f} s ({exc})") from None
+        self.ack = ack
+        self.stats.reconnects += 1
+        self.stats.down_s += time.monotonic() - self.down_since
+        self.down_since = None
+
+    def _close_port(self) -> None:
+        if self.port is not None:
+            try:
+                self.port.close()
+            except OSError:
+                pass
+        self.port = None
 
     # ------------------------------------------------------------------ link
     def _send(self, msg_type: int, payload: bytes) -> None:
         try:
             self.port.write(p.encode(msg_type, self.seq, payload))
-        except OSError as exc:
-            raise HardwareError(f"serial port {self.port_name}: write failed: {exc}") from None
+        except OSError as exc:  # serial.SerialException is an OSError
+            self._lose(f"serial port {self.port_name}: {exc}")  # pyserial says "write failed: ..."
         self.seq = (self.seq + 1) & 0xFFFF
 
     def _poll(self) -> list[p.Frame]:
+        if self.port is None:
+            raise LinkLost(f"{self.port_name}: link down")
         try:
             data = self.port.read(65536)
         except OSError as exc:
-            raise HardwareError(f"serial port {self.port_name}: read failed: {exc}") from None
+            self._lose(f"serial port {self.port_name}: {exc}")
         frames = self.decoder.feed(data) if data else []
         self.stats.frames += len(frames)
         for f in frames:
@@ -151,10 +237,10 @@ class SerialBackend:
                 if f.type == p.HELLO_ACK:
                     ack = p.unpack_hello_ack(f.payload)
                     if ack.protocol_version != p.VERSION:
-                        raise HardwareError(f"board on {self.port_name} speaks protocol {ack.protocol_version}, "
+                        raise IncompatibleBoard(f"board on {self.port_name} speaks protocol {ack.protocol_version}, "
                                             f"this bridge {p.VERSION}")
                     if ack.n_segments != self.n:
-                        raise HardwareError(f"board on {self.port_name} reports {ack.n_segments} segments, "
+                        raise IncompatibleBoard(f"board on {self.port_name} reports {ack.n_segments} segments, "
                                             f"the configuration has {self.n}: refusing it")
                     return ack
             time.sleep(0.005)
@@ -173,17 +259,19 @@ class SerialBackend:
         L = np.asarray(resting_lengths, dtype=float).reshape(-1)
         if L.shape != (self.n,) or not np.all(np.isfinite(L)):
             raise ParameterError("resting_lengths", list(L), f"need {self.n} finite values")
+        self._ensure_link()
         self._send(p.COMMAND, p.pack_command(self.angles_for(L)))
         self.stats.commands += 1
 
     def update(self, dt: float) -> None:
-        """Real time: take what the board has sent; a silent board is an error."""
-        self._poll()
+        """Real time: take what the board has sent; a silent board is an error (or LinkLost)."""
         self.t += dt
+        self._ensure_link()
+        self._poll()
         last = self.stats.last_sensor_at
         if last is not None and time.monotonic() - last > self.sensor_timeout:
-            raise HardwareError(f"board on {self.port_name} silent for {time.monotonic() - last:.2f} s "
-                                f"(timeout {self.sensor_timeout:g} s)")
+            self._lose(f"board on {self.port_name} silent for {time.monotonic() - last:.2f} s "
+                       f"(timeout {self.sensor_timeout:g} s)")
 
     def wait_for_sensor(self, timeout: float = 1.0) -> p.Sensor:
         deadline = time.monotonic() + timeout
@@ -196,6 +284,8 @@ class SerialBackend:
         return self.sensor
 
     def read(self) -> BodyReading:
+        if not self.connected:
+            raise LinkLost(f"{self.port_name}: link down")
         if self.sensor is None:
             raise HardwareError(f"no sensor report from {self.port_name} yet")
         c = self.cal
@@ -212,7 +302,4 @@ class SerialBackend:
         raise ParameterError("alpha", alpha, "the robot's grip is mechanical (tape on the prolegs), not settable")
 
     def close(self) -> None:
-        try:
-            self.port.close()
-        except OSError:
-            pass
+        self._close_port()
