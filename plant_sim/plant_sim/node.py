@@ -77,10 +77,6 @@ def _hardware_errors() -> tuple[tuple, tuple]:
 HARDWARE_ERRORS, LINK_LOST = _hardware_errors()
 
 
-class RunComplete(Exception):
-    pass
-
-
 class PlantFailure(RuntimeError):
     def __init__(self, message: str, code: int) -> None:
         super().__init__(message)
@@ -164,6 +160,7 @@ class PlantNode(Node):
 
         self.published: collections.Counter = collections.Counter()  # per topic, reported at the end
         self.tick = 0
+        self.complete = False  # the run reached `duration`: the spin loop ends (not an exception: rclpy logs those)
         self.started = False
         self.ready = False
         self.phases: dict[int, dict[int, tuple[float, float]]] = {}
@@ -265,7 +262,7 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ lockstep
     def _lockstep(self) -> None:
-        while True:
+        while not self.complete:
             n = self.tick
             got = self.phases.get(n)
             if got is None or len(got) < self.K:
@@ -281,7 +278,8 @@ class PlantNode(Node):
             del self.phases[n]
             self.last_progress = time.monotonic()
             if self.n_ticks and n >= self.n_ticks:
-                raise RunComplete()
+                self.complete = True
+                return
             self.backend.write(L)
             self.backend.update(self.dt)
             self.tick = n + 1
@@ -289,7 +287,7 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ realtime
     def _realtime_tick(self) -> None:
-        if not self.ready or len(self.latest) < self.K:
+        if self.complete or not self.ready or len(self.latest) < self.K:
             return
         now = time.monotonic()
         rt = self.rt
@@ -337,7 +335,7 @@ class PlantNode(Node):
         # real time: `duration` is wall-clock seconds; ticks the loop could not keep up with are missed
         if self.duration and now - rt["t0"] >= self.duration:
             self._publish_diagnostics()
-            raise RunComplete()
+            self.complete = True
 
     def realtime_stats(self) -> dict:
         j = np.array(self.rt["jitter"] or [0.0])
@@ -447,12 +445,12 @@ def main(args=None) -> None:
                 ex = rclpy.executors.SingleThreadedExecutor()
             ex.add_node(node)
             try:
-                while rclpy.ok():  # not spin(): EventsExecutor.spin() swallows callback exceptions
+                while rclpy.ok() and not node.complete:  # not spin(): EventsExecutor.spin() swallows exceptions
                     ex.spin_once(timeout_sec=0.1)
-            except RunComplete:
-                node.get_logger().info(f"run complete at tick {node.tick}")
-                node.flush()
-                print("published " + json.dumps(dict(node.published)), file=sys.stderr, flush=True)
+                if node.complete:
+                    node.get_logger().info(f"run complete at tick {node.tick}")
+                    node.flush()
+                    print("published " + json.dumps(dict(node.published)), file=sys.stderr, flush=True)
             except PlantFailure as exc:
                 node.get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)
