@@ -32,10 +32,10 @@ def main() -> None:
         hello = []
         for _ in range(200):
             t0 = time.perf_counter()
-            hw._send(p.HELLO, p.pack_hello())
+            hw.send(p.HELLO, p.pack_hello())
             got = False
             while not got:
-                got = any(f.type == p.HELLO_ACK for f in hw._poll())
+                got = any(f.type == p.HELLO_ACK for f in hw.poll())
             hello.append(time.perf_counter() - t0)
         to_sensor = []
         for _ in range(200):
@@ -45,7 +45,7 @@ def main() -> None:
             to_sensor.append(time.perf_counter() - t0)
         n0, t0 = hw.stats.frames, time.perf_counter()
         while time.perf_counter() - t0 < 3.0:
-            hw._poll()
+            hw.poll()
             time.sleep(0.002)
         fps = (hw.stats.frames - n0) / (time.perf_counter() - t0)
         hw.close()

@@ -55,7 +55,11 @@ def test_corrupted_bytes_are_counted_and_dropped_and_the_link_goes_on(board):
             hw.wait_for_sensor()
         assert hw.decoder.bad_frames >= 1
         assert board.decoder.bad_frames >= 1
-        assert hw.stats.board_flags & p.BAD_FRAME_SEEN
+        deadline = time.monotonic() + 1.5  # the board reports its count in STATUS, at least once a second
+        while hw.stats.board_bad_frames < 1 and time.monotonic() < deadline:
+            hw.write([0.4] * 4)
+            hw.wait_for_sensor()
+        assert hw.stats.board_bad_frames >= 1
     finally:
         hw.close()
 
@@ -229,7 +233,9 @@ class EmulatorProcess:
         self.proc = subprocess.Popen([EXE, "emulate-robot", *args], stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, text=True)
         self.port = self.proc.stdout.readline().strip()
-        assert os.path.realpath(self.port).startswith("/dev/pts/"), self.port
+        if not os.path.realpath(self.port).startswith("/dev/pts/"):
+            self.proc.kill()
+            raise AssertionError(f"emulate-robot printed {self.port!r}, not a pty")
 
     def stop(self):
         if self.proc.poll() is None:
@@ -358,6 +364,42 @@ def test_a_board_with_the_wrong_segment_count_is_refused_by_the_launcher(ros_dom
         emu.stop()
     assert out.returncode != 0
     assert "reports 3 segments, the configuration has 4" in out.stderr.strip().splitlines()[-1]
+
+
+def test_check_board_passes_the_emulator_and_stops_the_link_removing_its_path(tmp_path):
+    link = str(tmp_path / "robot")
+    emu = EmulatorProcess("--link", link)
+    try:
+        out = subprocess.run([EXE, "check-board", link, "--json"], capture_output=True, text=True, timeout=60)
+    finally:
+        emu.proc.terminate()  # SIGTERM: a clean stop, as Ctrl-C
+        emu.proc.wait(timeout=10)
+    assert out.returncode == 0, out.stdout + out.stderr
+    checks = {c["name"]: c for c in json.loads(out.stdout)}
+    assert {"handshake", "command applied", "clamping", "bad frame ignored", "command timeout", "status",
+            "stream clean"} <= set(checks)
+    assert all(c["ok"] is not False for c in checks.values()), checks
+    assert "flag after 2" in checks["command timeout"]["detail"]  # ~250 ms, the emulator's timeout
+    assert not os.path.lexists(link)  # the emulator removed its path on SIGTERM
+
+
+def test_check_board_fails_a_board_that_garbles_its_frames_or_has_another_segment_count():
+    from plant_sim.board_check import check_board
+
+    emu = RobotEmulator(RobotSpec(corrupt_every=10)).start()
+    try:
+        checks = {c.name: c for c in check_board(emu.port, 4)}
+    finally:
+        emu.stop()
+    assert checks["stream clean"].ok is False and checks["handshake"].ok
+    emu = RobotEmulator(RobotSpec(n_segments=3)).start()
+    try:
+        out = subprocess.run([EXE, "check-board", emu.port], capture_output=True, text=True, timeout=60)
+    finally:
+        emu.stop()
+    assert out.returncode == 1
+    assert out.stdout.startswith("FAIL  handshake") and "reports 3 segments" in out.stdout
+    assert "fails 1 of 1 checks: handshake" in out.stderr
 
 
 def test_calibrate_measures_the_offsets_at_rest(tmp_path):

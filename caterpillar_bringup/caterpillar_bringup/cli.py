@@ -238,6 +238,9 @@ def cmd_emulate_robot(args: argparse.Namespace) -> int:
     via = f" (-> {emu.pty})" if args.link else ""
     print(f"emulated {args.segments}-segment board on {emu.port}{via} (tape on segments 1-2: {args.tape}); "
           "Ctrl-C stops", file=sys.stderr, flush=True)
+    import signal
+
+    signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())  # like Ctrl-C: close the pty, remove the link
     emu.start()
     try:
         while emu.thread.is_alive():
@@ -265,6 +268,28 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         hw.close()
     cal.save(args.out)
     print(f"offsets {', '.join(f'{v:.1f}' for v in cal.offset)} from {len(readings)} readings; wrote {args.out}")
+    return 0
+
+
+def cmd_check_board(args: argparse.Namespace) -> int:
+    import dataclasses
+    import json
+
+    from plant_sim.board_check import check_board
+    from plant_sim.serial_backend import Calibration
+
+    cal = Calibration.load(args.calibration, args.segments) if args.calibration else None
+    results = check_board(args.port, args.segments, cal)
+    if args.json:
+        print(json.dumps([dataclasses.asdict(c) for c in results]))
+    else:
+        for c in results:
+            print(c.line())
+    failed = [c.name for c in results if c.ok is False]
+    if failed:
+        print(f"caterpillar check-board: {args.port} fails {len(failed)} of {len(results)} checks: "
+              f"{', '.join(failed)} (see plant_sim/PROTOCOL.md)", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -393,6 +418,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=float, default=1.0)
     p.add_argument("--out", default="calibration.yaml")
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("check-board", help="check that a motor-driver board keeps the protocol (moves the motors)")
+    p.add_argument("port")
+    p.add_argument("--segments", type=int, default=4)
+    p.add_argument("--calibration", metavar="YAML", help="actuator range and offsets (default: the defaults)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_check_board)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's figures 4, 5, 7 and 9 and its claims")
     p.add_argument("--out", required=True, help="output folder for PNGs, results.json and results.md")

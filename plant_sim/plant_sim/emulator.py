@@ -74,6 +74,7 @@ class RobotEmulator:
         self.last_command = None  # monotonic time
         self.last_command_seq = 0
         self.flags = p.MOTORS_ENABLED
+        self.bad_frames_reported = 0  # the bad-frame count in the last STATUS
         self.commands = 0
         self.t0 = time.monotonic()
         self.master, self.slave = os.openpty()
@@ -146,6 +147,8 @@ class RobotEmulator:
                 clamped = np.clip(angles, self.spec.angle_min, self.spec.angle_max)
                 if np.any(clamped != angles):
                     self.flags |= p.AT_LIMIT
+                else:
+                    self.flags &= ~p.AT_LIMIT
                 self.target = clamped
                 self.last_command = time.monotonic()
                 self.last_command_seq = f.seq
@@ -158,9 +161,12 @@ class RobotEmulator:
         shear = r.friction_force[: s.n_segments]  # segment k's proleg: mass k
         raw = s.reading_offset + s.reading_gain * shear + self.rng.normal(0, s.noise, s.n_segments)
         readings = tuple(int(v) for v in np.clip(np.round(raw), 0, 4095))
-        flags = self.flags | (p.BAD_FRAME_SEEN if self.decoder.bad_frames else 0)
         t_us = int((time.monotonic() - self.t0) * 1e6)
-        return p.pack_sensor(p.Sensor(t_us, tuple(float(a) for a in self.angle), readings, flags))
+        return p.pack_sensor(p.Sensor(t_us, tuple(float(a) for a in self.angle), readings, self.status_flags()))
+
+    def status_flags(self) -> int:
+        """The flags, with BAD_FRAME_SEEN while a bad frame has come in since the last STATUS."""
+        return self.flags | (p.BAD_FRAME_SEEN if self.decoder.bad_frames > self.bad_frames_reported else 0)
 
     # ------------------------------------------------------------------ loop
     def run(self, duration: float | None = None) -> None:
@@ -168,6 +174,7 @@ class RobotEmulator:
         every = max(1, round(1.0 / (self.spec.sensor_rate_hz * dt)))
         next_t = time.monotonic()
         step = 0
+        last_flags = None
         start = next_t
         while not self._stop.is_set() and (duration is None or time.monotonic() - start < duration):
             self._receive()
@@ -178,8 +185,12 @@ class RobotEmulator:
             if step % every == 0:
                 self._send(p.SENSOR, self.sensor_payload())
                 self._send(p.BODY, p.pack_body(self.body.read().position))
-            if step % (every * self.spec.sensor_rate_hz) == 0:
-                self._send(p.STATUS, p.pack_status(self.flags, self.decoder.bad_frames, self.last_command_seq))
+            # STATUS when a flag changes (BAD_FRAME_SEEN aside: it is cleared by the STATUS), and at 1 Hz
+            if self.flags != last_flags or step % (every * self.spec.sensor_rate_hz) == 0:
+                self._send(p.STATUS, p.pack_status(self.status_flags(), self.decoder.bad_frames,
+                                                   self.last_command_seq))
+                self.bad_frames_reported = self.decoder.bad_frames
+                last_flags = self.flags
             next_t += dt
             delay = next_t - time.monotonic()
             if delay > 0:

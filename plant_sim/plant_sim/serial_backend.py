@@ -93,6 +93,7 @@ class LinkStats:
     board_flags: int = 0
     first_sensor_at: float | None = None
     last_sensor_at: float | None = None
+    board_bad_frames: int = 0  # bad frames the board has received (its last STATUS)
     reconnects: int = 0
     down_s: float = 0.0  # total time the link was down
 
@@ -190,14 +191,14 @@ class SerialBackend:
         self.port = None
 
     # ------------------------------------------------------------------ link
-    def _send(self, msg_type: int, payload: bytes) -> None:
+    def send(self, msg_type: int, payload: bytes) -> None:
         try:
             self.port.write(p.encode(msg_type, self.seq, payload))
         except OSError as exc:  # serial.SerialException is an OSError
             self._lose(f"serial port {self.port_name}: {exc}")  # pyserial says "write failed: ..."
         self.seq = (self.seq + 1) & 0xFFFF
 
-    def _poll(self) -> list[p.Frame]:
+    def poll(self) -> list[p.Frame]:
         if self.port is None:
             raise LinkLost(f"{self.port_name}: link down")
         try:
@@ -224,16 +225,16 @@ class SerialBackend:
                     if len(pos) == self.n_masses:
                         self.positions = pos
                 elif f.type == p.STATUS:
-                    self.stats.board_flags = p.unpack_status(f.payload)[0]
+                    self.stats.board_flags, self.stats.board_bad_frames, _ = p.unpack_status(f.payload)
             except p.ProtocolError:
                 self.decoder.bad_frames += 1
         return frames
 
     def _handshake(self, timeout: float) -> p.HelloAck:
-        self._send(p.HELLO, p.pack_hello())
+        self.send(p.HELLO, p.pack_hello())
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            for f in self._poll():
+            for f in self.poll():
                 if f.type == p.HELLO_ACK:
                     ack = p.unpack_hello_ack(f.payload)
                     if ack.protocol_version != p.VERSION:
@@ -260,14 +261,14 @@ class SerialBackend:
         if L.shape != (self.n,) or not np.all(np.isfinite(L)):
             raise ParameterError("resting_lengths", list(L), f"need {self.n} finite values")
         self._ensure_link()
-        self._send(p.COMMAND, p.pack_command(self.angles_for(L)))
+        self.send(p.COMMAND, p.pack_command(self.angles_for(L)))
         self.stats.commands += 1
 
     def update(self, dt: float) -> None:
         """Real time: take what the board has sent; a silent board is an error (or LinkLost)."""
         self.t += dt
         self._ensure_link()
-        self._poll()
+        self.poll()
         last = self.stats.last_sensor_at
         if last is not None and time.monotonic() - last > self.sensor_timeout:
             self._lose(f"board on {self.port_name} silent for {time.monotonic() - last:.2f} s "
@@ -279,7 +280,7 @@ class SerialBackend:
         while self.stats.sensor_frames == n0:
             if time.monotonic() > deadline:
                 raise HardwareError(f"no SENSOR frame from {self.port_name} within {timeout:g} s")
-            self._poll()
+            self.poll()
             time.sleep(0.001)
         return self.sensor
 
