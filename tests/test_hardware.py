@@ -391,7 +391,8 @@ def test_check_board_fails_a_board_that_garbles_its_frames_or_has_another_segmen
         checks = {c.name: c for c in check_board(emu.port, 4)}
     finally:
         emu.stop()
-    assert checks["stream clean"].ok is False and checks["handshake"].ok
+    assert checks["handshake"].ok and "stream clean" in checks, checks  # HELLO is repeated: one lost ACK is no failure
+    assert checks["stream clean"].ok is False
     emu = RobotEmulator(RobotSpec(n_segments=3)).start()
     try:
         out = subprocess.run([EXE, "check-board", emu.port], capture_output=True, text=True, timeout=60)

@@ -230,13 +230,21 @@ class SerialBackend:
                 self.decoder.bad_frames += 1
         return frames
 
-    def _handshake(self, timeout: float) -> p.HelloAck:
-        self.send(p.HELLO, p.pack_hello())
+    def _handshake(self, timeout: float, resend: float = 0.2) -> p.HelloAck:
+        """HELLO, repeated every `resend` s (a frame can be lost on the line) until HELLO_ACK or `timeout`."""
         deadline = time.monotonic() + timeout
+        next_hello = 0.0
         while time.monotonic() < deadline:
+            if time.monotonic() >= next_hello:
+                self.send(p.HELLO, p.pack_hello())
+                next_hello = time.monotonic() + resend
             for f in self.poll():
                 if f.type == p.HELLO_ACK:
-                    ack = p.unpack_hello_ack(f.payload)
+                    try:
+                        ack = p.unpack_hello_ack(f.payload)
+                    except p.ProtocolError:
+                        self.decoder.bad_frames += 1
+                        continue
                     if ack.protocol_version != p.VERSION:
                         raise IncompatibleBoard(f"board on {self.port_name} speaks protocol {ack.protocol_version}, "
                                             f"this bridge {p.VERSION}")
