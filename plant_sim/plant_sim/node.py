@@ -30,7 +30,9 @@ import collections
 import json
 import contextlib
 import math
+import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -409,13 +411,25 @@ class PlantNode(Node):
         self.state_pub.wait_for_all_acked(Duration(seconds=timeout))
 
 
+STOP = threading.Event()  # set by SIGINT / SIGTERM: the spin loop ends between callbacks
+
+
 @contextlib.contextmanager
 def _ros_context(args):
-    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init)."""
-    rclpy.init(args=args)
+    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init).
+
+    Ctrl-C and SIGTERM set STOP instead of rclpy's default (shutting the context down
+    under a running callback, which then fails to publish and is logged as FATAL).
+    """
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {sig: signal.signal(sig, lambda *_: STOP.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         rclpy.try_shutdown()
 
 
@@ -445,7 +459,7 @@ def main(args=None) -> None:
                 ex = rclpy.executors.SingleThreadedExecutor()
             ex.add_node(node)
             try:
-                while rclpy.ok() and not node.complete:  # not spin(): EventsExecutor.spin() swallows exceptions
+                while rclpy.ok() and not node.complete and not STOP.is_set():  # not spin(): EventsExecutor.spin() swallows exceptions
                     ex.spin_once(timeout_sec=0.1)
                 if node.complete:
                     node.get_logger().info(f"run complete at tick {node.tick}")

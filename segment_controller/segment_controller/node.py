@@ -23,7 +23,9 @@ import argparse
 import contextlib
 import json
 import math
+import signal
 import sys
+import threading
 import time
 
 import rclpy
@@ -230,13 +232,25 @@ class SegmentNode(Node):
         self.published += 1
 
 
+STOP = threading.Event()  # set by SIGINT / SIGTERM: the spin loop ends between callbacks
+
+
 @contextlib.contextmanager
 def _ros_context(args):
-    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init)."""
-    rclpy.init(args=args)
+    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init).
+
+    Ctrl-C and SIGTERM set STOP instead of rclpy's default (shutting the context down
+    under a running callback, which then fails to publish and is logged as FATAL).
+    """
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {sig: signal.signal(sig, lambda *_: STOP.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         rclpy.try_shutdown()
 
 
@@ -251,7 +265,7 @@ def make_executor(kind: str):
 def spin(executor) -> None:
     """spin_once in a loop: in rclpy 7.1.6 EventsExecutor.spin() never returns and
     swallows the exceptions raised in callbacks; spin_once re-raises them."""
-    while rclpy.ok():
+    while rclpy.ok() and not STOP.is_set():
         executor.spin_once(timeout_sec=0.1)
 
 
