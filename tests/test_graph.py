@@ -184,7 +184,6 @@ def probe(ros_domain):
     p.close()
 
 
-INFRA_SUBS = {"/parameter_events", "/clock"}  # the time source and parameter events of every rclpy node
 INFRA_PUBS = {"/rosout", "/parameter_events"}
 
 
@@ -211,7 +210,7 @@ def test_live_graph_is_decentralized_and_tunable(ros_domain, probe, tmp_path):
                 expect_subs.add(f"/caterpillar/segment_{k - 1}/phase")
             if k < K - 1:
                 expect_subs.add(f"/caterpillar/segment_{k + 1}/phase")
-            assert subs - INFRA_SUBS == expect_subs, k
+            assert subs == expect_subs, (k, subs)  # exactly: not even /clock or /parameter_events
             assert pubs - INFRA_PUBS == {f"/caterpillar/segment_{k}/phase"}, k
         topics = dict(probe.node.get_topic_names_and_types())
         assert topics["/caterpillar/segment_3/phase"] == ["caterpillar_msgs/msg/SegmentPhase"]

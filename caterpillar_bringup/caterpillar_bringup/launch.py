@@ -57,7 +57,6 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
     """The run's ROS 2 parameters file, one entry per node (fully qualified names)."""
     op = cfg.oscillator_params()
     theta0 = reference.initial_phases(cfg)
-    lockstep = clock_mode == "lockstep"
     out: dict[str, Any] = {
         f"{NAMESPACE}/plant": {"ros__parameters": {
             "segments": cfg.segments, "alpha": [float(a) for a in cfg.alphas()],
@@ -72,7 +71,10 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "omega": op.omega, "epsilon": op.epsilon, "sigma": op.sigma, "L_bar": op.L_bar, "A": op.A,
             "waveform": op.waveform, "initial_phase": float(theta0[k]), "control_dt": cfg.control_dt,
             "clock_mode": clock_mode, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
-            "discovery_timeout": max(60.0, startup_timeout), "use_sim_time": lockstep,
+            "discovery_timeout": max(60.0, startup_timeout),
+            # no sim time: a lockstep segment stamps tick * control_dt itself and never reads the ROS clock,
+            # so it needs no /clock subscription (only its neighbours' phases and its shear)
+            "use_sim_time": False,
         }}
     return out
 

@@ -193,8 +193,8 @@ class PlantNode(Node):
             want = 1 + (k > 0) + (k < self.K - 1) + obs
             if obs and self.count_subscribers(s.topic_name) < want:
                 missing.append(s.topic_name + f" (fewer than {want} subscribers)")
-        # markers: only observers listen; /clock: every segment (sim time) and the observers
-        for pub, want in ((self.marker_pub, obs), (self.clock_pub, self.K + obs)):
+        # markers and /clock: the observers (segments stamp their ticks themselves, without sim time)
+        for pub, want in ((self.marker_pub, obs), (self.clock_pub, obs)):
             if obs and pub is not None and pub.get_subscription_count() < want:
                 missing.append(pub.topic_name + f" (fewer than {want} subscribers)")
         if self.state_pub.get_subscription_count() < self.expect_state_subs + obs:

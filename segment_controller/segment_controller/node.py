@@ -10,7 +10,9 @@ It knows only relative names, which the launcher remaps:
 Clock modes:
     lockstep  computes tick n+1 only from its inputs stamped for tick n; a
               missing input for longer than `input_timeout` is reported
-              (which topic, which tick) and the node exits with status 3.
+              (which topic, which tick) and the node exits with status 3. It stamps
+              tick n with n * control_dt and reads no ROS clock, so it needs no
+              use_sim_time and no /clock subscription.
     realtime  a wall-clock timer at 1 / control_dt; uses the latest inputs.
 
 omega, epsilon and sigma can be changed while it runs (next tick); invalid
