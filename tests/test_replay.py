@@ -41,6 +41,22 @@ def test_analyze_cli_json_and_plot(tmp_path):
     assert png.read_bytes().startswith(b"\x89PNG") and png.stat().st_size > 20_000
 
 
+def test_the_snapshots_of_a_recording_span_one_cycle_and_legless_masses_never_grip():
+    from caterpillar_bringup import figures
+
+    _, series = replay.analyze(REF)
+    ft = series["fine_t"]
+    assert np.all(np.diff(ft) > 0) and ft[-1] - ft[0] <= 20.0  # every tick of the last (up to) 20 s
+    idx = figures.last_cycle(ft, series["fine_phase"][:, 0])
+    th0 = np.unwrap(series["fine_phase"][:, 0])
+    assert abs((th0[idx[-1]] - th0[idx[0]]) - 2 * np.pi) < 0.1  # one full turn of oscillator 0
+    rl = series["fine_resting_length"]
+    grip = figures.gripping(series["fine_alpha"], series["fine_friction_coefficient"], 0.5 * (rl.min() + rl.max()))
+    alpha = series["fine_alpha"]
+    assert not np.any(grip[alpha == 0])  # Model (ii) has legless masses: they never grip
+    assert np.any(grip[alpha > 0]) and not np.all(grip[alpha > 0])  # legs grip and release over a cycle
+
+
 def test_a_bag_without_caterpillar_topics_and_unknown_topics_are_clear_errors(tmp_path):
     bag = tmp_path / "other.mcap"
     w = BagWriter(bag)

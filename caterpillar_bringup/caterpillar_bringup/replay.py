@@ -16,7 +16,7 @@ import numpy as np
 import yaml
 from mcap.reader import make_reader
 
-from . import analysis
+from . import analysis, figures
 from .bag import reader
 from .bag.errors import BagError
 
@@ -76,27 +76,38 @@ def analyze(path: str | Path, record_dt: float = 0.1) -> tuple[dict[str, Any], d
     theta = np.array([by_tick[n].phase for n in kept])
     last = by_tick[ticks[-1]]
     summary = analysis.summarize(t, x, theta, np.array(last.position), np.array(last.phase))
-    return summary, {"t": t, "x": x, "theta": theta}
+    fine = ticks[-min(len(ticks), round(20.0 / dt) if dt > 0 else len(ticks)):]  # the last 20 s, every tick
+    series = {"t": t, "x": x, "theta": theta, "fine_t": np.array(fine) * dt,
+              **{f"fine_{name}": np.array([getattr(by_tick[n], name) for n in fine])
+                 for name in ("position", "phase", "alpha", "friction_coefficient", "resting_length")}}
+    return summary, series
 
 
 def plot(series: dict[str, np.ndarray], path: str | Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Distance, front-rear phase difference and phases (fig. 4 / 5 left), and fig. 5's
+    snapshots of the last cycle, all from the recording."""
+    plt = figures.pyplot()
     t, x, theta = series["t"], series["x"], series["theta"]
-    fig, ax = plt.subplots(3, 1, figsize=(8, 9), gridspec_kw={"height_ratios": [1, 1, 1.4]})
+    fig = plt.figure(figsize=(13, 9))
+    grid = fig.add_gridspec(3, 2, width_ratios=[1.3, 1], height_ratios=[1, 1, 1.4])
+    ax = [fig.add_subplot(grid[i, 0]) for i in range(3)]
     com = x.mean(axis=1)
     ax[0].plot(t, com - com[0])
     ax[0].set_ylabel("distance travelled (cm)")
     ax[1].plot(t, analysis.phase_lag_series(theta), lw=0.8)
     ax[1].set_ylabel("rear-to-front phase difference (rad)")
-    img = ax[2].imshow(theta.T, aspect="auto", origin="lower", cmap="twilight", vmin=0, vmax=2 * np.pi,
-                       extent=[t[0], t[-1], -0.5, theta.shape[1] - 0.5], interpolation="nearest")
-    ax[2].set_ylabel("oscillator k (0 = tail)")
+    figures.phase_raster(fig, ax[2], t, theta, orientation="horizontal", pad=0.15)
     ax[2].set_xlabel("time (s)")
-    fig.colorbar(img, ax=ax[2], label="θ (rad)", orientation="horizontal", pad=0.15)
+    snap = fig.add_subplot(grid[:, 1])
+    ft, fx, rl = series["fine_t"], series["fine_position"], series["fine_resting_length"]
+    if np.all(np.isfinite(fx)) and len(ft) > 2:
+        grip = figures.gripping(series["fine_alpha"], series["fine_friction_coefficient"],
+                                0.5 * (np.nanmin(rl) + np.nanmax(rl)))
+        figures.cycle_snapshots(snap, ft, fx, grip, figures.last_cycle(ft, series["fine_phase"][:, 0]))
+        snap.set_title("the last cycle of oscillator 0 (red: gripping legs, > head)")
+    else:  # the robot without ground truth: no positions to draw
+        snap.text(0.5, 0.5, "no positions in this recording", ha="center", va="center", transform=snap.transAxes)
+        snap.set_axis_off()
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

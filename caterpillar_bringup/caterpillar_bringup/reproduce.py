@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from . import analysis, config, reference
+from . import analysis, config, figures, reference
 
 MODELS = ("model_i", "model_ii", "model_iii")
 LABEL = {"model_i": "Model (i)", "model_ii": "Model (ii)", "model_iii": "Model (iii)",
@@ -208,13 +208,7 @@ def smallest_passing_scale(scan: dict[str, list[dict[str, Any]]]) -> float | Non
 
 # --------------------------------------------------------------------------- figures
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+_plt = figures.pyplot
 
 
 def fig4(trajs: dict[str, Any], seeds: int, path: Path) -> None:
@@ -248,38 +242,15 @@ def fig5(traj, seeds: int, reading: str, path: Path) -> None:
     window = t >= t[-1] - 10.0
     for i, m in enumerate(MODELS):
         r = i * seeds
-        th = traj.theta[r][window]
-        K = th.shape[1]
-        a = ax[i, 0]
-        img = a.imshow(th.T, aspect="auto", origin="lower", cmap="twilight", vmin=0, vmax=2 * math.pi,
-                       extent=[t[window][0], t[window][-1], -0.5, K - 0.5], interpolation="nearest")
-        a.set_ylabel("oscillator k (0 = tail)")
-        a.set_title(f"{LABEL[m]}: phase of every oscillator, last 10 s")
-        fig.colorbar(img, ax=a, label="θ (rad)")
+        figures.phase_raster(fig, ax[i, 0], t[window], traj.theta[r][window])
+        ax[i, 0].set_title(f"{LABEL[m]}: phase of every oscillator, last 10 s")
         if i == len(MODELS) - 1:
-            a.set_xlabel("time (s)")
-        # snapshots of the last full cycle of oscillator 0
-        b = ax[i, 1]
-        alpha = traj.alpha[r]
-        cfg = traj.configs[r]
-        th0 = np.unwrap(traj.theta[r][:, 0])
-        end = len(t) - 1
-        start = int(np.searchsorted(th0, th0[end] - 2 * math.pi))
-        idx = np.linspace(start, end, 9).astype(int)
-        for row, j in enumerate(idx):
-            x = traj.x[r][j]
-            y = -row
-            mu = alpha * analysis_mean_length(x)
-            grip = (alpha > 0) & (mu >= alpha * cfg.L_bar * (1 - cfg.A))
-            b.plot(x, np.full_like(x, y), "-", color="0.6", lw=1)
-            b.plot(x, np.full_like(x, y), "o", mfc="tab:green", mec="k", ms=5)
-            for xi in x[grip]:
-                b.plot([xi, xi], [y - 0.35, y + 0.35], "-", color="tab:red", lw=1.5)
-            b.plot(x[-1], y, marker=">", color="saddlebrown", ms=8)
-            b.text(x[0] - 0.15, y, f"{t[j] - t[idx[0]]:.2f}s", ha="right", va="center", fontsize=7)
-        b.set_yticks([])
-        b.set_xlabel("x (cm)")
-        b.set_title(f"{LABEL[m]}: one cycle (red: gripping legs, > head)")
+            ax[i, 0].set_xlabel("time (s)")
+        cfg, x = traj.configs[r], traj.x[r]
+        mu = traj.alpha[r] * analysis_mean_length(x)
+        grip = figures.gripping(traj.alpha[r], mu, cfg.L_bar * (1 - cfg.A))
+        figures.cycle_snapshots(ax[i, 1], t, x, grip, figures.last_cycle(t, traj.theta[r][:, 0]))
+        ax[i, 1].set_title(f"{LABEL[m]}: one cycle (red: gripping legs, > head)")
     fig.suptitle(f"Figure 5 ({reading} reading, seed 0)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
