@@ -134,6 +134,20 @@ def test_relaxed_motors_let_the_body_spring_back_to_full_length():
         emu.stop()
 
 
+def drive(hw, seconds: float, until=lambda: False) -> bool:
+    """Command and update at about 100 Hz, as the plant does, riding out LinkLost, until `until()`
+    holds (True) or `seconds` pass (False); any other HardwareError propagates."""
+    deadline = time.monotonic() + seconds
+    while not until():
+        if time.monotonic() > deadline:
+            return False
+        with contextlib.suppress(LinkLost):
+            hw.write([0.4] * 4)
+            hw.update(0.01)
+        time.sleep(0.01)
+    return True
+
+
 def test_a_board_that_comes_back_on_the_same_path_is_reconnected(tmp_path):
     link = str(tmp_path / "robot")
     first = RobotEmulator(RobotSpec(seed=1), link=link).start()
@@ -150,13 +164,7 @@ def test_a_board_that_comes_back_on_the_same_path_is_reconnected(tmp_path):
                 time.sleep(0.01)
         time.sleep(0.5)
         second = RobotEmulator(RobotSpec(seed=2), link=link).start()  # plugged in again: a new pty
-        deadline = time.monotonic() + 4.0
-        while not hw.connected:
-            assert time.monotonic() < deadline, "not reconnected"
-            with contextlib.suppress(LinkLost):
-                hw.write([0.4] * 4)
-                hw.update(0.01)
-            time.sleep(0.01)
+        assert drive(hw, 4.0, until=lambda: hw.connected), "not reconnected"
         assert hw.stats.reconnects == 1 and hw.stats.down_s >= 0.5
         for _ in range(20):
             hw.write([0.4] * 4)
@@ -177,13 +185,8 @@ def test_a_board_that_does_not_come_back_in_time_is_an_error(tmp_path):
     try:
         hw.wait_for_sensor()
         emu.stop()
-        deadline = time.monotonic() + 5.0
         with pytest.raises(HardwareError, match=f"{link}.*not back within 0.6 s") as err:
-            while time.monotonic() < deadline:
-                with contextlib.suppress(LinkLost):
-                    hw.write([0.4] * 4)
-                    hw.update(0.01)
-                time.sleep(0.01)
+            drive(hw, 5.0)
         assert not isinstance(err.value, LinkLost)
     finally:
         hw.close()
@@ -198,13 +201,8 @@ def test_a_board_that_comes_back_with_another_segment_count_is_refused(tmp_path)
         hw.wait_for_sensor()
         emu.stop()
         other = RobotEmulator(RobotSpec(n_segments=3), link=link).start()
-        deadline = time.monotonic() + 4.0
         with pytest.raises(IncompatibleBoard, match="reports 3 segments"):
-            while time.monotonic() < deadline:
-                with contextlib.suppress(LinkLost):
-                    hw.write([0.4] * 4)
-                    hw.update(0.01)
-                time.sleep(0.01)
+            drive(hw, 4.0)
     finally:
         hw.close()
         if other is not None:
