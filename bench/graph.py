@@ -108,7 +108,8 @@ def main() -> None:
         res["realtime_n12"][hz] = rt
         print(f"realtime N=12 at {hz:3d} Hz          jitter p50 {rt.get('jitter_p50_ms', float('nan')):.2f} ms, "
               f"p99 {rt.get('jitter_p99_ms', float('nan')):.2f} ms, max {rt.get('jitter_max_ms', float('nan')):.2f} ms, "
-              f"missed {rt.get('missed', float('nan')):.0f} of {rt.get('ticks', float('nan')):.0f}")
+              f"{rt.get('ticks', float('nan')):.0f} of {round(args.realtime_duration * hz)} ticks ran, "
+              f"{rt.get('missed', float('nan')):.0f} missed")
     n12 = res["lockstep"].get(12, {}).get("ticks_per_s")
     if n12:
         res["n12_over_pingpong"] = n12 / res["pingpong_rt_per_s"]
