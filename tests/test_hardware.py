@@ -251,11 +251,11 @@ def launch_robot(config, port, domain, log_dir, *extra, duration="15"):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("config,tape", [("robot_crawling", []), ("robot_inching", ["--tape"])])
-def test_the_robot_moves_forward_with_an_anterograde_wave_and_is_recorded(config, tape, ros_domain, tmp_path):
+@pytest.mark.parametrize("config", ["robot_crawling", "robot_inching"])
+def test_the_robot_moves_forward_with_an_anterograde_wave_and_is_recorded(config, ros_domain, tmp_path):
     from caterpillar_bringup.bag import reader
 
-    emu = EmulatorProcess(*tape)
+    emu = EmulatorProcess("--config", config)  # the same config on both sides: inching tapes segments 1-2
     try:
         bag = tmp_path / "robot.mcap"
         # 30 s: the first ~10 s are the transient from random initial phases (fig. 7)
@@ -399,6 +399,22 @@ def test_check_board_fails_a_board_that_garbles_its_frames_or_has_another_segmen
     assert out.returncode == 1
     assert out.stdout.startswith("FAIL  handshake") and "reports 3 segments" in out.stdout
     assert "fails 1 of 1 checks: handshake" in out.stderr
+
+
+def test_emulate_robot_takes_its_body_from_a_config_and_names_a_bad_one():
+    proc = subprocess.Popen([EXE, "emulate-robot", "--config", "robot_inching"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        port = proc.stdout.readline().strip()
+        assert port.startswith("/dev/pts/"), port
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert "4-segment board" in err and "grip per mass: 10 0 0 10 10" in err  # tape on segments 1 and 2
+    out = subprocess.run([EXE, "emulate-robot", "--config", "no_such_robot"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "no_such_robot" in out.stderr and "Traceback" not in out.stderr
 
 
 def test_calibrate_measures_the_offsets_at_rest(tmp_path):

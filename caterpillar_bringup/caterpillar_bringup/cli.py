@@ -230,17 +230,24 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def cmd_emulate_robot(args: argparse.Namespace) -> int:
     from plant_sim.emulator import RobotEmulator, RobotSpec
 
-    emu = RobotEmulator(RobotSpec(n_segments=args.segments, tape=args.tape, seed=args.seed,
-                                  relax_on_timeout=args.relax, noise=args.noise, corrupt_every=args.corrupt_every,
-                                  **({} if args.backdrive is None else {"backdrive": args.backdrive})),
-                        link=args.link)
-    print(emu.port, flush=True)
-    via = f" (-> {emu.pty})" if args.link else ""
-    print(f"emulated {args.segments}-segment board on {emu.port}{via} (tape on segments 1-2: {args.tape}); "
-          "Ctrl-C stops", file=sys.stderr, flush=True)
+    spec = {"n_segments": args.segments, "tape": args.tape, "seed": args.seed, "relax_on_timeout": args.relax,
+            "noise": args.noise, "corrupt_every": args.corrupt_every}
+    if args.backdrive is not None:
+        spec["backdrive"] = args.backdrive
+    if args.config:  # the body of a model config: masses, springs, grip layout, length range
+        cfg = config.load(args.config)
+        radius = RobotSpec.radius
+        spec.update(n_segments=cfg.n_oscillators, L_bar=cfg.L_bar, p=cfg.p, body=cfg.chain_params(),
+                    angle_max=2 * cfg.A * cfg.L_bar / radius)  # L from L_bar down to L_bar (1 - 2A)
     import signal
 
+    emu = RobotEmulator(RobotSpec(**spec), link=args.link)
     signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())  # like Ctrl-C: close the pty, remove the link
+    print(emu.port, flush=True)
+    via = f" (-> {emu.pty})" if args.link else ""
+    grip = " ".join(f"{a:g}" for a in emu.body.alpha[0])
+    print(f"emulated {emu.spec.n_segments}-segment board on {emu.port}{via} (grip per mass: {grip}); "
+          "Ctrl-C stops", file=sys.stderr, flush=True)
     emu.start()
     try:
         while emu.thread.is_alive():
@@ -399,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("emulate-robot", help="an emulated motor-driver board of the 4-segment robot on a pty")
+    p.add_argument("--config", help="the body from a model config (robot_crawling, robot_inching, or a YAML file): "
+                   "masses, springs, grip layout and length range; its segment count wins over --segments")
     p.add_argument("--segments", type=int, default=4, help="segments the board reports (default 4)")
     p.add_argument("--tape", action="store_true", help="low-friction tape on segments 1 and 2 (inching)")
     p.add_argument("--relax", action="store_true", help="relax the motors on command timeout instead of holding")

@@ -32,6 +32,7 @@ import numpy as np
 
 from . import chain, protocol as p
 from .backend import SimulatedChain
+from .errors import ParameterError
 
 @dataclass
 class RobotSpec:
@@ -55,16 +56,20 @@ class RobotSpec:
     firmware_version: int = 0x0100
     seed: int = 0
     corrupt_every: int = 0  # fault injection: flip a byte in every n-th frame sent (0: never)
+    body: chain.ChainParams | None = None  # the body's physics (masses, springs, grip); None: p on every mass
 
 
 class RobotEmulator:
     def __init__(self, spec: RobotSpec | None = None, link: str | None = None) -> None:
         self.spec = s = spec or RobotSpec()
         n = s.n_segments + 1
-        alpha = [s.p] * n
+        params = s.body or chain.ChainParams(alpha=(s.p,) * n)
+        if params.n_masses != n:
+            raise ParameterError("body", params.n_masses, f"a {s.n_segments}-segment board drives {n} masses")
+        alpha = list(params.alpha)
         if s.tape:
             alpha[1] = alpha[2] = 0.0
-        self.body = SimulatedChain(chain.ChainParams(alpha=tuple(alpha)))
+        self.body = SimulatedChain(params.with_alpha(tuple(alpha)))
         self.angle = np.zeros(s.n_segments)
         self.omega = np.zeros(s.n_segments)
         self.target = np.zeros(s.n_segments)
