@@ -80,3 +80,24 @@ def test_sequence_wraps():
     d = p.Decoder()
     frames = d.feed(p.encode(p.HEARTBEAT, 65535, b"") + p.encode(p.HEARTBEAT, 0, b""))
     assert [f.seq for f in frames] == [65535, 0] and d.lost_frames == 0
+
+
+def test_the_example_frames_in_protocol_md_decode_to_what_they_say():
+    """Firmware authors check their code against these bytes: they must be what the bridge speaks."""
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "plant_sim" / "PROTOCOL.md").read_text()
+    block = doc.split("Example frames", 1)[1].split("```")[1]
+    frames = {}
+    for name, hexline in re.findall(r"^(\w+) .*\n([0-9a-f ]+)$", block, flags=re.M):
+        decoded = p.Decoder().feed(bytes.fromhex(hexline))
+        assert len(decoded) == 1, name
+        frames[name] = decoded[0]
+    assert set(frames) == {"HELLO", "HELLO_ACK", "COMMAND", "SENSOR"}
+    assert frames["HELLO"].seq == 0 and frames["HELLO"].payload == bytes([1])
+    assert p.unpack_hello_ack(frames["HELLO_ACK"].payload) == p.HelloAck(1, 0x0100, 4, 200, 250)
+    assert frames["COMMAND"].seq == 7 and p.unpack_command(frames["COMMAND"].payload) == (0.0, 1.5, 3.0, 6.0)
+    s = p.unpack_sensor(frames["SENSOR"].payload)
+    assert frames["SENSOR"].seq == 42 and s.board_time_us == 1_000_000 and s.status == p.MOTORS_ENABLED
+    assert s.angles == (0.0, 1.5, 3.0, 6.0) and s.readings == (2048, 2100, 1990, 2048)
