@@ -406,6 +406,10 @@ class PlantNode(Node):
             m.pose.orientation.w = 1.0
         return MarkerArray(markers=[body, line])
 
+    def destroy_node(self) -> None:
+        self.backend.close()  # the serial port; the board then holds or relaxes on its command timeout
+        super().destroy_node()
+
     def flush(self, timeout: float = 2.0) -> None:
         """Wait until the last messages are acknowledged by reliable subscribers."""
         self.state_pub.wait_for_all_acked(Duration(seconds=timeout))
