@@ -417,9 +417,14 @@ def test_emulate_robot_takes_its_body_from_a_config_and_names_a_bad_one():
     assert out.returncode == 2 and "no_such_robot" in out.stderr and "Traceback" not in out.stderr
 
 
-def test_calibrate_measures_the_offsets_at_rest(tmp_path):
+def test_calibrate_measures_the_offsets_at_rest_even_after_the_body_was_contracted(tmp_path):
     emu = EmulatorProcess("--noise", "0")
     try:
+        hw = SerialBackend(emu.port, 4)  # contract the body first, as a run ends: it must be let out and settle
+        for _ in range(100):
+            hw.write([0.3] * 4)
+            hw.wait_for_sensor()
+        hw.close()
         out = subprocess.run([EXE, "calibrate", emu.port, "--out", str(tmp_path / "cal.yaml"), "--seconds", "0.5"],
                              capture_output=True, text=True, timeout=60)
     finally:
