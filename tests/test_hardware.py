@@ -148,15 +148,21 @@ def drive(hw, seconds: float, until=lambda: False) -> bool:
     return True
 
 
-def test_a_board_that_comes_back_on_the_same_path_is_reconnected(tmp_path):
+def unplugged(tmp_path, reconnect_timeout: float):
+    """A reconnecting bridge to a board on a stable path, once that board is gone (unplugged)."""
     link = str(tmp_path / "robot")
     first = RobotEmulator(RobotSpec(seed=1), link=link).start()
-    hw = SerialBackend(link, 4, reconnect_timeout=5.0, sensor_timeout=0.2)
+    hw = SerialBackend(link, 4, reconnect_timeout=reconnect_timeout, sensor_timeout=0.2)
+    hw.wait_for_sensor()
+    first.stop()
+    return link, hw
+
+
+def test_a_board_that_comes_back_on_the_same_path_is_reconnected(tmp_path):
+    link, hw = unplugged(tmp_path, reconnect_timeout=5.0)
     second = None
     try:
-        hw.wait_for_sensor()
-        first.stop()  # unplugged: the pty and the path are gone
-        assert not os.path.exists(link)
+        assert not os.path.exists(link)  # the pty and the path are gone
         with pytest.raises(LinkLost, match="reconnecting"):
             for _ in range(100):
                 hw.write([0.4] * 4)
@@ -179,12 +185,8 @@ def test_a_board_that_comes_back_on_the_same_path_is_reconnected(tmp_path):
 
 
 def test_a_board_that_does_not_come_back_in_time_is_an_error(tmp_path):
-    link = str(tmp_path / "robot")
-    emu = RobotEmulator(RobotSpec(seed=1), link=link).start()
-    hw = SerialBackend(link, 4, reconnect_timeout=0.6, sensor_timeout=0.2)
+    link, hw = unplugged(tmp_path, reconnect_timeout=0.6)
     try:
-        hw.wait_for_sensor()
-        emu.stop()
         with pytest.raises(HardwareError, match=f"{link}.*not back within 0.6 s") as err:
             drive(hw, 5.0)
         assert not isinstance(err.value, LinkLost)
@@ -193,13 +195,9 @@ def test_a_board_that_does_not_come_back_in_time_is_an_error(tmp_path):
 
 
 def test_a_board_that_comes_back_with_another_segment_count_is_refused(tmp_path):
-    link = str(tmp_path / "robot")
-    emu = RobotEmulator(RobotSpec(seed=1), link=link).start()
-    hw = SerialBackend(link, 4, reconnect_timeout=5.0, sensor_timeout=0.2)
+    link, hw = unplugged(tmp_path, reconnect_timeout=5.0)
     other = None
     try:
-        hw.wait_for_sensor()
-        emu.stop()
         other = RobotEmulator(RobotSpec(n_segments=3), link=link).start()
         with pytest.raises(IncompatibleBoard, match="reports 3 segments"):
             drive(hw, 4.0)

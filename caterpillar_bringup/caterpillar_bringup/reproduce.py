@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from plant_sim.chain import friction_coefficient
+
 from . import analysis, config, figures, reference
 
 MODELS = ("model_i", "model_ii", "model_iii")
@@ -208,11 +210,9 @@ def smallest_passing_scale(scan: dict[str, list[dict[str, Any]]]) -> float | Non
 
 # --------------------------------------------------------------------------- figures
 
-_plt = figures.pyplot
-
 
 def fig4(trajs: dict[str, Any], seeds: int, path: Path) -> None:
-    plt = _plt()
+    plt = figures.pyplot()
     fig, ax = plt.subplots(2, len(trajs), figsize=(5.5 * len(trajs), 7), squeeze=False, sharex=True)
     for col, (rd, traj) in enumerate(trajs.items()):
         for i, m in enumerate(MODELS):
@@ -235,7 +235,7 @@ def fig4(trajs: dict[str, Any], seeds: int, path: Path) -> None:
 
 
 def fig5(traj, seeds: int, reading: str, path: Path) -> None:
-    plt = _plt()
+    plt = figures.pyplot()
     fig, ax = plt.subplots(len(MODELS), 2, figsize=(12, 3.4 * len(MODELS)), squeeze=False,
                            gridspec_kw={"width_ratios": [1.2, 1]})
     t = traj.t
@@ -247,7 +247,7 @@ def fig5(traj, seeds: int, reading: str, path: Path) -> None:
         if i == len(MODELS) - 1:
             ax[i, 0].set_xlabel("time (s)")
         cfg, x = traj.configs[r], traj.x[r]
-        mu = traj.alpha[r] * analysis_mean_length(x)
+        mu = friction_coefficient(x, traj.alpha[r])  # eq. 2.5
         grip = figures.gripping(traj.alpha[r], mu, cfg.L_bar * (1 - cfg.A))
         figures.cycle_snapshots(ax[i, 1], t, x, grip, figures.last_cycle(t, traj.theta[r][:, 0]))
         ax[i, 1].set_title(f"{LABEL[m]}: one cycle (red: gripping legs, > head)")
@@ -257,14 +257,8 @@ def fig5(traj, seeds: int, reading: str, path: Path) -> None:
     plt.close(fig)
 
 
-def analysis_mean_length(x: np.ndarray) -> np.ndarray:
-    from plant_sim.chain import lengths, mean_adjacent_length
-
-    return mean_adjacent_length(lengths(x))
-
-
 def fig7(trajs: dict[str, Any], seeds: int, path: Path) -> None:
-    plt = _plt()
+    plt = figures.pyplot()
     fig, ax = plt.subplots(3, len(trajs), figsize=(5.5 * len(trajs), 9), squeeze=False, sharex=True)
     names = ("robot_crawling", "robot_inching")
     for col, (rd, traj) in enumerate(trajs.items()):
@@ -289,7 +283,7 @@ def fig7(trajs: dict[str, Any], seeds: int, path: Path) -> None:
 
 
 def fig9(sweeps: dict[str, Any], path: Path) -> None:
-    plt = _plt()
+    plt = figures.pyplot()
     fig, ax = plt.subplots(1, len(sweeps), figsize=(5.5 * len(sweeps), 4), squeeze=False, sharey=True)
     for col, (rd, sw) in enumerate(sweeps.items()):
         a = ax[0, col]
@@ -313,7 +307,7 @@ def fig9(sweeps: dict[str, Any], path: Path) -> None:
 
 
 def fig_scale(scan: dict[str, Any], chosen: float, path: Path) -> None:
-    plt = _plt()
+    plt = figures.pyplot()
     fig, a = plt.subplots(figsize=(6, 4))
     for m in MODELS:
         sc = [row["scale"] for row in scan[m]]

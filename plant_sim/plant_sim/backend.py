@@ -7,6 +7,8 @@ which one it is:
     backend.write(L)         command resting lengths, held until the next write
     backend.update(dt)       let dt seconds of the body pass (simulate, or wait for the robot)
     backend.read()           sensed shear per segment and the body state
+    backend.hardware_id      what it drives (for /diagnostics)
+    backend.link_stats()     counters of the link to the hardware ({} for a simulation)
 
 `SimulatedChain` is the chain of eq. 2.1-2.5 (plant_sim.chain). A serial
 bridge to the robot's motor driver implements the same protocol.
@@ -41,17 +43,21 @@ class BodyReading:
 
 class PlantBackend(Protocol):
     n_masses: int
+    hardware_id: str
 
     def start(self, resting_lengths: np.ndarray) -> None: ...
     def write(self, resting_lengths: np.ndarray) -> None: ...
     def update(self, dt: float) -> None: ...
     def read(self) -> BodyReading: ...
     def set_alpha(self, mass: int, alpha: float) -> float: ...
+    def link_stats(self) -> dict[str, int]: ...
     def close(self) -> None: ...
 
 
 class SimulatedChain:
     """The simulated body. Arithmetic is that of the reference integrator on one run."""
+
+    hardware_id = "simulated_chain"
 
     def __init__(self, params: chain.ChainParams, shear_source: str = "rear") -> None:
         chain.segment_shear(np.zeros(params.n_masses), shear_source)  # validates the name
@@ -100,6 +106,9 @@ class SimulatedChain:
         self.alpha = self.alpha.copy()
         self.alpha[0, mass] = alpha
         return previous
+
+    def link_stats(self) -> dict[str, int]:
+        return {}
 
     def close(self) -> None:
         pass

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import chain, protocol as p
-from .backend import SimulatedChain
+from .backend import BodyReading, SimulatedChain
 from .errors import ParameterError
 
 @dataclass
@@ -160,9 +160,8 @@ class RobotEmulator:
                 self.flags &= ~p.COMMAND_TIMEOUT
                 self.commands += 1
 
-    def sensor_payload(self) -> bytes:
+    def sensor_payload(self, r: BodyReading) -> bytes:
         s = self.spec
-        r = self.body.read()
         shear = r.friction_force[: s.n_segments]  # segment k's proleg: mass k
         raw = s.reading_offset + s.reading_gain * shear + self.rng.normal(0, s.noise, s.n_segments)
         readings = tuple(int(v) for v in np.clip(np.round(raw), 0, 4095))
@@ -188,8 +187,9 @@ class RobotEmulator:
             self.body.update(dt)
             step += 1
             if step % every == 0:
-                self._send(p.SENSOR, self.sensor_payload())
-                self._send(p.BODY, p.pack_body(self.body.read().position))
+                reading = self.body.read()  # once per report: SENSOR and BODY come from the same instant
+                self._send(p.SENSOR, self.sensor_payload(reading))
+                self._send(p.BODY, p.pack_body(reading.position))
             # STATUS when a flag changes (BAD_FRAME_SEEN aside: it is cleared by the STATUS), and at 1 Hz
             if self.flags != last_flags or step % (every * self.spec.sensor_rate_hz) == 0:
                 self._send(p.STATUS, p.pack_status(self.status_flags(), self.decoder.bad_frames,

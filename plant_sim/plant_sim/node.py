@@ -56,6 +56,7 @@ from caterpillar_msgs.srv import SetGrip
 from . import chain
 from .backend import BodyReading, SimulatedChain
 from .errors import ParameterError
+from .serial_backend import HardwareError, LinkLost  # pyserial itself is imported only by a serial backend
 
 EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -68,15 +69,7 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
 EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE = 3, 4, 5
 
 
-def _hardware_errors() -> tuple[tuple, tuple]:
-    try:
-        from .serial_backend import HardwareError, LinkLost
-    except ImportError:  # pyserial missing: there is no hardware to fail
-        return (), ()
-    return (HardwareError,), (LinkLost,)
 
-
-HARDWARE_ERRORS, LINK_LOST = _hardware_errors()
 
 
 class PlantFailure(RuntimeError):
@@ -310,26 +303,24 @@ class PlantNode(Node):
             if not self.started:
                 self.backend.start(L)
                 self.started = True
-                if hasattr(self.backend, "wait_for_sensor"):
-                    self.backend.wait_for_sensor()
             else:
                 self.backend.write(L)
                 self.backend.update(self.dt)
             reading = self.backend.read()
-        except LINK_LOST as exc:  # reconnecting: nothing sensed, nothing published this tick
+        except LinkLost as exc:  # reconnecting: nothing sensed, nothing published this tick
             reading = None
             rt["link_down_ticks"] += 1
             if not self.link_down:
                 self.link_down = True
                 self.get_logger().warning(f"tick {self.tick}: {exc}")
                 self._publish_diagnostics()
-        except HARDWARE_ERRORS as exc:
+        except HardwareError as exc:
             raise PlantFailure(f"{self.get_fully_qualified_name()}: {exc}", EXIT_HARDWARE) from None
         if reading is not None:
             if self.link_down:
                 self.link_down = False
-                self.get_logger().info(f"tick {self.tick}: link to {self.backend.port_name} back "
-                                       f"(reconnect {self.backend.stats.reconnects})")
+                self.get_logger().info(f"tick {self.tick}: link to {self.backend.hardware_id} back "
+                                       f"(reconnect {self.backend.link_stats()['reconnects']})")
                 self._publish_diagnostics()
             self._publish_shear(reading, self.tick, t)
             self._publish_state(reading, self.tick, t, theta)
@@ -341,10 +332,9 @@ class PlantNode(Node):
 
     def realtime_stats(self) -> dict:
         j = np.array(self.rt["jitter"] or [0.0])
-        link = {}
-        if hasattr(self.backend, "decoder"):  # the serial link: frames dropped by the bridge, outages
-            link = {"bad_frames": self.backend.decoder.bad_frames, "lost_frames": self.backend.decoder.lost_frames,
-                    "reconnects": self.backend.stats.reconnects, "link_down_ticks": self.rt["link_down_ticks"]}
+        link = self.backend.link_stats()
+        if link:  # a link to hardware: also the ticks it was down
+            link["link_down_ticks"] = self.rt["link_down_ticks"]
         return {**link, "ticks": self.tick, "late": self.rt["late"], "missed": self.rt["missed"],
                 "jitter_p50_ms": float(np.percentile(j, 50) * 1e3), "jitter_p99_ms": float(np.percentile(j, 99) * 1e3),
                 "jitter_max_ms": float(self.rt["max"] * 1e3)}
@@ -357,7 +347,7 @@ class PlantNode(Node):
             level, message = DiagnosticStatus.ERROR, f"link down, reconnecting; {message}"
         status = DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name()}: control loop",
                                   message=message,
-                                  hardware_id=getattr(self.backend, "port_name", "simulated_chain"),
+                                  hardware_id=self.backend.hardware_id,
                                   values=[KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
                                           for k, v in stats.items()])
         arr = DiagnosticArray(status=[status])
@@ -449,7 +439,7 @@ def main(args=None) -> None:
         with _ros_context(argv):
             try:
                 node = PlantNode()
-            except HARDWARE_ERRORS as exc:
+            except HardwareError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 sys.exit(EXIT_HARDWARE)
             except ParameterError as exc:

@@ -128,6 +128,10 @@ class SerialBackend:
         self.ack = self._connect(handshake_timeout)
 
     @property
+    def hardware_id(self) -> str:
+        return self.port_name
+
+    @property
     def connected(self) -> bool:
         return self.down_since is None
 
@@ -262,7 +266,9 @@ class SerialBackend:
         return np.clip(angles, c.angle_min, c.angle_max)
 
     def start(self, resting_lengths) -> None:
+        """Command the first lengths and wait for a sensor report taken after them."""
         self.write(resting_lengths)
+        self.wait_for_sensor()
 
     def write(self, resting_lengths) -> None:
         L = np.asarray(resting_lengths, dtype=float).reshape(-1)
@@ -309,6 +315,11 @@ class SerialBackend:
 
     def set_alpha(self, mass: int, alpha: float) -> float:
         raise ParameterError("alpha", alpha, "the robot's grip is mechanical (tape on the prolegs), not settable")
+
+    def link_stats(self) -> dict[str, int]:
+        """Frames the bridge dropped (bad) or never saw (sequence gaps), and reconnects."""
+        return {"bad_frames": self.decoder.bad_frames, "lost_frames": self.decoder.lost_frames,
+                "reconnects": self.stats.reconnects}
 
     def close(self) -> None:
         self._close_port()
