@@ -22,8 +22,9 @@ def _user_errors():
     from .bag.errors import BagError
     from .inspect_graph import InspectError
     from .launch import LaunchError
+    from .live.errors import BridgeError
 
-    return (*USER_ERRORS, LaunchError, BagError, InspectError, HardwareError)
+    return (*USER_ERRORS, LaunchError, BagError, InspectError, HardwareError, BridgeError)
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -80,7 +81,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
                          executor=args.executor, progress=sys.stderr.isatty() and not args.json,
                          log_dir=args.log_dir, subnet=args.subnet, extra_remaps=args.remap,
                          record=args.record, hardware=args.hardware, calibration=args.calibration,
-                         reconnect=args.reconnect)
+                         reconnect=args.reconnect, foxglove=args.foxglove)
     print_summary({"config": cfg.name, **summary}, args.json)
     return 0
 
@@ -211,10 +212,40 @@ def cmd_replay(args: argparse.Namespace) -> int:
         fixed = Path(tempfile.mkdtemp(prefix="caterpillar-recover-")) / "recovered.mcap"
         reader.recover(bag, fixed)
         bag = str(fixed)
-    counts = replay.replay(bag, _domain(args), rate=args.rate, topics=args.topics, start=args.start,
-                           end=args.end, loop=args.loop)
+    domain = _domain(args)
+    with _foxglove_alongside(args.foxglove, domain):
+        counts = replay.replay(bag, domain, rate=args.rate, topics=args.topics, start=args.start,
+                               end=args.end, loop=args.loop)
     print(f"replayed {sum(counts.values())} messages on {len(counts)} topics", file=sys.stderr)
     return 0
+
+
+def _foxglove_alongside(port: int | None, domain: int | None):
+    import contextlib
+
+    if port is None:
+        return contextlib.nullcontext()
+    from .live import process
+
+    return process.bridge_process(port, domain)
+
+
+def cmd_foxglove(args: argparse.Namespace) -> int:
+    from .live import foxglove
+
+    foxglove.run(host=args.host, port=args.port, domain=_domain(args), topics=args.topics, time_mode=args.time,
+                 scene_rate=args.scene_rate, client_publish=args.client_publish, backlog=args.backlog)
+    return 0
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid port {text!r}: a number 1-65535") from None
+    if not 0 < port < 65536:
+        raise argparse.ArgumentTypeError(f"invalid port {port}: a number 1-65535")
+    return port
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -343,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "within SECONDS (default 0: stop the run with an error)")
     p.add_argument("--remap", action="append", default=[], metavar="NODE:FROM:=TO",
                    help="an extra remap rule for one node (plant or segment_<k>); it takes precedence over the chain wiring")
+    p.add_argument("--foxglove", nargs="?", type=_port, const=8765, metavar="PORT",
+                   help="also serve the run to Foxglove on ws://127.0.0.1:PORT (default 8765)")
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("record", help="record topics to MCAP (rosbag2 layout) until Ctrl-C")
@@ -402,7 +435,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loop", action="store_true")
     p.add_argument("--recover", action="store_true", help="replay what is intact in a truncated file")
     p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232)")
+    p.add_argument("--foxglove", nargs="?", type=_port, const=8765, metavar="PORT",
+                   help="also serve the replay to Foxglove on ws://127.0.0.1:PORT (default 8765)")
     p.set_defaults(func=cmd_replay)
+
+    from .live.process import add_options
+
+    p = sub.add_parser("foxglove", help="serve a live graph to Foxglove over its WebSocket protocol")
+    add_options(p)
+    p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232) of the graph")
+    p.set_defaults(func=cmd_foxglove)
 
     p = sub.add_parser("analyze", help="summary (and figures) of a recorded run, from the recording alone")
     p.add_argument("bag")

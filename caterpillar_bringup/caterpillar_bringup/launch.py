@@ -233,7 +233,7 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         progress: bool = False, log_dir: str | None = None, subnet: bool = False,
         record_dt: float = 0.1, extra_remaps: list[str] | None = None,
         record: str | None = None, hardware: str | None = None, calibration: str | None = None,
-        reconnect: float = 0.0) -> dict[str, Any]:
+        reconnect: float = 0.0, foxglove: int | None = None) -> dict[str, Any]:
     """Launch the graph, wait for the end of the run, and return the summary."""
     realtime = realtime or hardware is not None  # the robot runs on the wall clock
     clock_mode = "realtime" if realtime else "lockstep"
@@ -295,6 +295,13 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         children.append(Child("recorder", [py, "-m", "caterpillar_bringup.recorder", str(record), "--ros-args",
                                            "-r", f"__ns:={NAMESPACE}", "-p", f"use_sim_time:={str(not realtime).lower()}"],
                               run_dir / "recorder.log"))
+    if foxglove is not None:  # the Foxglove bridge (live/foxglove.py): one more child
+        from .live.process import bridge_command
+
+        children.append(Child("foxglove", bridge_command(foxglove) + ["--ros-args", "-r", f"__ns:={NAMESPACE}"],
+                              run_dir / "foxglove.log"))
+        print(f"caterpillar launch: Foxglove on ws://127.0.0.1:{foxglove} (Open connection > Foxglove WebSocket; "
+              f"log {run_dir / 'foxglove.log'})", file=sys.stderr)
     K = cfg.n_oscillators
     for start in range(0, K, nodes_per_process):
         group = list(range(start, min(K, start + nodes_per_process)))

@@ -48,9 +48,12 @@ def msg_text(type_name: str) -> str:
 
 def field_types(type_name: str) -> list[str]:
     """The non-primitive field types of a message, as `pkg/msg/Type`, in sorted order."""
-    pkg = normalize(type_name).split("/")[0]
+    return _field_types_of(msg_text(type_name), normalize(type_name).split("/")[0])
+
+
+def _field_types_of(text: str, pkg: str) -> list[str]:
     found = set()
-    for raw in msg_text(type_name).splitlines():
+    for raw in text.splitlines():
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
@@ -70,17 +73,45 @@ def field_types(type_name: str) -> list[str]:
 def schema_text(type_name: str) -> str:
     """The full ros2msg schema text of a type with its dependencies."""
     top = normalize(type_name)
-    parts = [msg_text(top).rstrip("\n")]
+    return _with_dependencies(msg_text(top), top.split("/")[0], top)
+
+
+@lru_cache(maxsize=None)
+def service_schema_texts(type_name: str) -> tuple[str, str]:
+    """ros2msg schema texts of a service's request and response (`pkg/srv/Type`), each the
+    part of the .srv file before or after its `---` line with its dependencies, as
+    foxglove_bridge advertises a service."""
+    pkg, kind, name = type_name.split("/") if type_name.count("/") == 2 else ("", "", type_name)
+    if kind != "srv":
+        raise SchemaError(f"not a service type name: {type_name!r} (want pkg/srv/Type)")
+    for prefix in _prefixes():
+        path = prefix / "share" / pkg / "srv" / f"{name}.srv"
+        if path.is_file():
+            text = path.read_text()
+            break
+    else:
+        raise SchemaError(f"no definition of {type_name} under AMENT_PREFIX_PATH ({pkg}/srv/{name}.srv)")
+    lines = text.splitlines()
+    cut = [i for i, line in enumerate(lines) if line.strip() == "---"]
+    if len(cut) != 1:
+        raise SchemaError(f"{path}: a service needs exactly one '---' line, found {len(cut)}")
+    request, response = "\n".join(lines[:cut[0]]) + "\n", "\n".join(lines[cut[0] + 1:]) + "\n"
+    return (_with_dependencies(request, pkg, f"{pkg}/srv/{name}_Request"),
+            _with_dependencies(response, pkg, f"{pkg}/srv/{name}_Response"))
+
+
+def _with_dependencies(text: str, pkg: str, top: str) -> str:
+    parts = [text.rstrip("\n")]
     seen = {top}
 
-    def visit(t: str) -> None:
-        for dep in field_types(t):
+    def visit(deps: list[str]) -> None:
+        for dep in deps:
             if dep in seen:
                 continue
             seen.add(dep)
             pkg, _, name = dep.split("/")
             parts.append(f"{SEPARATOR}\nMSG: {pkg}/{name}\n{msg_text(dep).rstrip(chr(10))}")
-            visit(dep)
+            visit(field_types(dep))
 
-    visit(top)
+    visit(_field_types_of(text, pkg))
     return "\n".join(parts) + "\n"

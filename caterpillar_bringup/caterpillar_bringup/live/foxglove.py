@@ -1,0 +1,685 @@
+"""The Foxglove bridge: the live graph over Foxglove's WebSocket protocol (`caterpillar foxglove`).
+
+What it owns: one rclpy node (`foxglove_bridge`) and one Foxglove SDK WebSocket server in
+the same process.
+
+- Topics: every topic of the graph (or those matching --topics) is advertised as a `cdr`
+  channel with its ROS 2 type as schema name and the `ros2msg` schema text that the
+  recorder writes (bag/schema.py), as foxglove_bridge does; topics that appear later
+  are advertised when they appear. The node subscribes to a topic (raw, with a QoS that
+  matches its publishers) only while some client is subscribed to its channel, and
+  forwards the bytes as they came. The SDK sends a client only the channels it
+  subscribed to, each client through a bounded outbox (`--backlog` messages, the oldest
+  dropped when it is full), so a slow client never slows the graph; the bridge counts
+  those drop events per client (the SDK reports them in its log) and publishes them, with
+  what it forwarded, on /diagnostics.
+- The body as a 3-D scene: /caterpillar/scene (foxglove.SceneUpdate), /caterpillar/scene/tf
+  (foxglove.FrameTransforms) and /caterpillar/scene/metrics (centre of mass, distance,
+  phase lag), JSON, drawn from body/state by live/scene.py at most `--scene-rate` times a
+  second of wall time.
+- Time: with /clock on the graph (a lockstep run, a replay) log times are the run's time
+  and the server broadcasts it (Foxglove's `time` capability), so plots and the timeline
+  follow simulated time; without it, wall time (`--time` forces either).
+- Parameters: `omega`, `epsilon`, `sigma` of every /caterpillar/segment_<k> and `alpha`
+  of /caterpillar/plant, named `/caterpillar/segment_3.omega` as foxglove_bridge names
+  them; a set goes through the node's SetParameters service, and a refusal comes back
+  as a status message with the node's reason and the unchanged value.
+- Services: every service of the graph but the rcl_interfaces ones (set_grip), called
+  with the client's CDR request and answered with the node's CDR response.
+- Client publishing: only on topics matching `--client-publish` (default: the 3-D
+  panel's tools, /clicked_point, /goal_pose, /initialpose), never on a topic of the
+  control loop or the tools (/caterpillar/..., /clock, /diagnostics, /parameter_events,
+  /rosout, /tf); the rest is refused with a status message and a log line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import math
+import queue
+import re
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..bag import schema as ros2msg
+from ..bag.errors import BagError
+from ..inspect_graph import InspectError, message_class
+from . import scene
+from .errors import BridgeError
+from .process import DEFAULT_CLIENT_PUBLISH, READY, add_options
+
+NODE_NAME = "foxglove_bridge"
+SUBPROTOCOL = "foxglove.sdk.v1"
+NEVER_FROM_CLIENTS = re.compile(r"^/(caterpillar(/.*)?|clock|diagnostics|parameter_events|rosout|tf|tf_static)$")
+SEGMENT_PARAMS = ("omega", "epsilon", "sigma")
+PLANT_PARAMS = ("alpha",)
+STATE_TOPIC = "/caterpillar/body/state"
+INFRA_SERVICES = {"rcl_interfaces", "type_description_interfaces"}  # parameters (own panel), type queries
+CALL_TIMEOUT = 3.0
+JSON_SCHEMA = json.dumps({"type": "object"}).encode()  # Foxglove reads foxglove.* JSON by schema name
+METRICS_SCHEMA = json.dumps({"type": "object", "properties": {
+    "com_cm": {"type": "number"}, "distance_cm": {"type": "number"}, "phase_lag_rad": {"type": "number"}}}).encode()
+
+log = logging.getLogger("caterpillar.foxglove")
+
+
+def exposed_parameters(node_fqn: str) -> tuple[str, ...]:
+    """The parameters a Foxglove client sees of a node: a segment's oscillator gains, the plant's grip."""
+    if re.fullmatch(r"/caterpillar/segment_\d+", node_fqn):
+        return SEGMENT_PARAMS
+    if node_fqn == "/caterpillar/plant":
+        return PLANT_PARAMS
+    return ()
+
+
+class DropCounter(logging.Handler):
+    """Counts the SDK's 'outbox for client ... full' events (a message dropped for a slow client)."""
+
+    def __init__(self) -> None:
+        super().__init__(level=logging.INFO)
+        self.events: Counter = Counter()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        m = re.search(r"outbox for client (\S+) full", text)
+        if m:
+            self.events[m.group(1)] += 1
+
+
+class Calls:
+    """Parameter and service calls made from the server's threads: a second node in the same
+    context with its own executor, one call at a time (the main thread keeps spinning the bridge)."""
+
+    def __init__(self, context) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.node = rclpy.create_node(f"{NODE_NAME}_calls", namespace="/caterpillar", context=context,
+                                      start_parameter_services=False)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.node)
+        self.lock = threading.Lock()
+        self.clients: dict[tuple[str, str], Any] = {}
+
+    def _client(self, srv_type, name: str):
+        key = (srv_type.__name__, name)
+        if key not in self.clients:
+            self.clients[key] = self.node.create_client(srv_type, name)
+        return self.clients[key]
+
+    def call(self, srv_type, name: str, request, timeout: float = CALL_TIMEOUT):
+        with self.lock:
+            client = self._client(srv_type, name)
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise BridgeError(f"service {name} is not available")
+            future = client.call_async(request)
+            self.ex.spin_until_future_complete(future, timeout_sec=timeout)
+            if not future.done():
+                client.remove_pending_request(future)
+                raise BridgeError(f"service {name} did not answer within {timeout:g} s")
+            return future.result()
+
+    def call_many(self, calls: list[tuple[Any, str, Any]], timeout: float = CALL_TIMEOUT) -> list[Any]:
+        """Several calls in flight at once; an unanswered one gives None."""
+        with self.lock:
+            futures = []
+            for srv_type, name, request in calls:
+                client = self._client(srv_type, name)
+                futures.append((client, client.call_async(request) if client.service_is_ready() else None))
+            end = time.monotonic() + timeout
+            while time.monotonic() < end and any(f is not None and not f.done() for _, f in futures):
+                self.ex.spin_once(timeout_sec=0.02)
+            out = []
+            for client, f in futures:
+                if f is not None and not f.done():
+                    client.remove_pending_request(f)
+                out.append(f.result() if f is not None and f.done() else None)
+            return out
+
+    def close(self) -> None:
+        self.node.destroy_node()
+
+
+def _to_ros_value(value):
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+
+    v = ParameterValue()
+    if isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, (int, float)):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
+    elif isinstance(value, (list, tuple)):
+        v.type, v.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, [float(a) for a in value]
+    else:
+        raise BridgeError(f"unsupported parameter value {value!r} (numbers or lists of numbers)")
+    return v
+
+
+def _from_ros_value(v):
+    from rcl_interfaces.msg import ParameterType
+
+    return {ParameterType.PARAMETER_DOUBLE: lambda: float(v.double_value),
+            ParameterType.PARAMETER_INTEGER: lambda: int(v.integer_value),
+            ParameterType.PARAMETER_BOOL: lambda: bool(v.bool_value),
+            ParameterType.PARAMETER_STRING: lambda: str(v.string_value),
+            ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: [float(a) for a in v.double_array_value],
+            ParameterType.PARAMETER_INTEGER_ARRAY: lambda: [int(a) for a in v.integer_array_value],
+            }.get(v.type, lambda: None)()
+
+
+def fox_parameter(name: str, value):
+    import foxglove
+    from foxglove import ParameterType
+
+    if isinstance(value, float):
+        return foxglove.Parameter(name, value=value, type=ParameterType.Float64)
+    if isinstance(value, list) and all(isinstance(a, float) for a in value):
+        return foxglove.Parameter(name, value=value, type=ParameterType.Float64Array)
+    return foxglove.Parameter(name, value=value)
+
+
+class Listener:
+    """The server's callbacks (called on the SDK's threads): subscriptions and client channels go
+    to the bridge's queue (handled on the main thread); parameters and services are calls."""
+
+    def __init__(self, bridge: "Bridge") -> None:
+        self.b = bridge
+
+    def on_subscribe(self, client, channel) -> None:
+        self.b.requests.put(("subscribe", channel.id, client.id))
+
+    def on_unsubscribe(self, client, channel) -> None:
+        self.b.requests.put(("unsubscribe", channel.id, client.id))
+
+    def on_client_advertise(self, client, channel) -> None:
+        self.b.requests.put(("advertise", client.id, channel.id, channel.topic, channel.encoding, channel.schema_name))
+
+    def on_client_unadvertise(self, client, client_channel_id: int) -> None:
+        self.b.requests.put(("unadvertise", client.id, client_channel_id))
+
+    def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
+        self.b.requests.put(("publish", client.id, client_channel_id, bytes(data)))
+
+    def on_get_parameters(self, client, param_names: list[str], request_id=None) -> list:
+        try:
+            return self.b.get_parameters(param_names)
+        except Exception as exc:  # a failure reaches the client as a status, never kills the server's thread
+            self.b.status(f"get parameters failed: {exc}")
+            return []
+
+    def on_set_parameters(self, client, parameters: list, request_id=None) -> list:
+        try:
+            return self.b.set_parameters(parameters)
+        except Exception as exc:
+            self.b.status(f"set parameters failed: {exc}")
+            return []
+
+    def on_parameters_subscribe(self, param_names: list[str]) -> None:
+        self.b.param_subscribed.update(param_names)
+
+    def on_parameters_unsubscribe(self, param_names: list[str]) -> None:
+        self.b.param_subscribed.difference_update(param_names)
+
+
+class Bridge(Node):
+    def __init__(self, *, host: str = "127.0.0.1", port: int = 8765, topics: str | None = None,
+                 time_mode: str = "auto", scene_rate: float = 30.0, client_publish: str = DEFAULT_CLIENT_PUBLISH,
+                 backlog: int = 1024, **kwargs) -> None:
+        super().__init__(NODE_NAME, namespace="/caterpillar", start_parameter_services=False, **kwargs)
+        import foxglove
+        from foxglove.websocket import Capability
+
+        if time_mode not in ("auto", "wall"):
+            raise BridgeError(f"invalid --time {time_mode!r}: choose auto or wall")
+        try:
+            self.topic_re = re.compile(topics) if topics else None
+            self.client_publish_re = re.compile(client_publish)
+        except re.error as exc:
+            raise BridgeError(f"invalid regular expression: {exc}") from None
+        self.time_mode = time_mode
+        self.scene_period = 1.0 / scene_rate if scene_rate > 0 else math.inf
+        self.requests: queue.SimpleQueue = queue.SimpleQueue()
+        self.param_subscribed: set[str] = set()
+        self.fox = foxglove.Context()
+        self.drops = DropCounter()
+        logging.getLogger("foxglove").addHandler(self.drops)
+        self.calls = Calls(self.context)
+        self.listener = Listener(self)
+        try:
+            self.server = foxglove.start_server(
+                name="caterpillar", host=host, port=port, context=self.fox, server_listener=self.listener,
+                capabilities=[Capability.Time, Capability.Parameters, Capability.Services, Capability.ClientPublish],
+                supported_encodings=["cdr", "json"], message_backlog_size=backlog)
+        except Exception as exc:  # port in use, bad host
+            self.calls.close()
+            raise BridgeError(f"cannot serve on {host}:{port}: {exc}") from None
+        self.host = host
+        self.channels: dict[str, Any] = {}  # topic -> foxglove.Channel
+        self.topic_of: dict[int, str] = {}  # channel id -> topic
+        self.types: dict[str, str] = {}
+        self.sinks: Counter = Counter()  # topic -> subscribed clients
+        self.subs: dict[str, Any] = {}  # topic -> ROS subscription, while a client wants it
+        self.bridged_services: dict[str, str] = {}
+        self.client_pubs: dict[tuple[int, int], Any] = {}  # (client, client channel) -> ROS publisher or None
+        self.forwarded: Counter = Counter()
+        self.refused = 0
+        self.clock_ns: int | None = None
+        self.last_scene = 0.0
+        self.grip = scene.GripCriterion()
+        self.start_com: float | None = None
+        self.scene_ch = foxglove.Channel(scene.SCENE_TOPIC, message_encoding="json", context=self.fox,
+                                         schema=foxglove.Schema(name="foxglove.SceneUpdate", encoding="jsonschema",
+                                                                data=JSON_SCHEMA))
+        self.tf_ch = foxglove.Channel(scene.TF_TOPIC, message_encoding="json", context=self.fox,
+                                      schema=foxglove.Schema(name="foxglove.FrameTransforms", encoding="jsonschema",
+                                                             data=JSON_SCHEMA))
+        self.metrics_ch = foxglove.Channel(scene.METRICS_TOPIC, message_encoding="json", context=self.fox,
+                                           schema=foxglove.Schema(name="caterpillar.SceneMetrics",
+                                                                  encoding="jsonschema", data=METRICS_SCHEMA))
+        for ch in (self.scene_ch, self.tf_ch, self.metrics_ch):
+            self.topic_of[ch.id()] = ch.topic()
+        from rcl_interfaces.msg import ParameterEvent
+        from rosgraph_msgs.msg import Clock as ClockMsg
+
+        if time_mode != "wall":
+            self.create_subscription(ClockMsg, "/clock", self._on_clock,
+                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, 100)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.5, self._discover, clock=steady)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self._discover()
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    # ------------------------------------------------------------------ time
+    def now_ns(self) -> int:
+        if self.time_mode == "wall" or self.clock_ns is None:
+            return time.time_ns()
+        return self.clock_ns
+
+    def _on_clock(self, msg) -> None:
+        self.clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        self.server.broadcast_time(self.clock_ns)
+
+    # ------------------------------------------------------------------ topics
+    def _wanted(self, topic: str) -> bool:
+        if topic.startswith("/foxglove") or topic in (scene.SCENE_TOPIC, scene.TF_TOPIC, scene.METRICS_TOPIC):
+            return False
+        return self.topic_re is None or bool(self.topic_re.search(topic))
+
+    def _discover(self) -> None:
+        import foxglove
+
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.channels or not self._wanted(topic) or not self.get_publishers_info_by_topic(topic):
+                continue
+            if all(p.node_name == NODE_NAME for p in self.get_publishers_info_by_topic(topic)):
+                continue  # only our own /diagnostics so far
+            type_name = types[0]
+            try:
+                text = ros2msg.schema_text(type_name)
+                message_class(type_name)
+            except (BagError, InspectError, ValueError) as exc:
+                self.get_logger().error(f"cannot bridge {topic} ({type_name}): {exc}")
+                self.channels[topic] = None
+                continue
+            ch = foxglove.Channel(topic, message_encoding="cdr", context=self.fox,
+                                  schema=foxglove.Schema(name=type_name, encoding="ros2msg", data=text.encode()))
+            self.channels[topic] = ch
+            self.topic_of[ch.id()] = topic
+            self.types[topic] = type_name
+            self.get_logger().info(f"advertised {topic} [{type_name}] as channel {ch.id()}")
+        self._discover_services()
+
+    def _discover_services(self) -> None:
+        import foxglove
+
+        new = []
+        for name, types in self.get_service_names_and_types():
+            if name in self.bridged_services or types[0].split("/")[0] in INFRA_SERVICES or NODE_NAME in name:
+                continue
+            type_name = types[0]
+            try:
+                req_text, res_text = ros2msg.service_schema_texts(type_name)
+                srv_type = message_class(type_name)
+            except (BagError, InspectError, ValueError) as exc:
+                self.get_logger().error(f"cannot bridge service {name} ({type_name}): {exc}")
+                self.bridged_services[name] = ""
+                continue
+            pkg, _, short = type_name.split("/")
+            sch = foxglove.ServiceSchema(
+                name=type_name,
+                request=foxglove.MessageSchema(encoding="cdr", schema=foxglove.Schema(
+                    name=f"{pkg}/srv/{short}_Request", encoding="ros2msg", data=req_text.encode())),
+                response=foxglove.MessageSchema(encoding="cdr", schema=foxglove.Schema(
+                    name=f"{pkg}/srv/{short}_Response", encoding="ros2msg", data=res_text.encode())))
+            new.append(foxglove.Service(name=name, schema=sch,
+                                        handler=lambda req, n=name, t=srv_type: self._call_service(n, t, req)))
+            self.bridged_services[name] = type_name
+            self.get_logger().info(f"advertised service {name} [{type_name}]")
+        if new:
+            self.server.add_services(new)
+
+    def _call_service(self, name: str, srv_type, request) -> bytes:
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        if request.encoding != "cdr":
+            raise BridgeError(f"{name}: request encoding {request.encoding!r}, expected cdr")
+        try:
+            req = deserialize_message(request.payload, srv_type.Request)
+        except Exception as exc:
+            raise BridgeError(f"{name}: the request does not decode as {srv_type.__name__}: {exc}") from None
+        res = self.calls.call(srv_type, name, req)
+        self.get_logger().info(f"client {request.client_id} called {name}")
+        return serialize_message(res)
+
+    def _qos(self, topic: str) -> QoSProfile:
+        offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
+        reliable = offered and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        latched = offered and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+    def _ros_topics_wanted(self) -> set[str]:
+        want = {t for t, n in self.sinks.items() if n > 0 and t in self.types}
+        if any(self.sinks[t] > 0 for t in (scene.SCENE_TOPIC, scene.TF_TOPIC, scene.METRICS_TOPIC)):
+            want.add(STATE_TOPIC)
+        return want
+
+    def _update_subscriptions(self) -> None:
+        want = self._ros_topics_wanted()
+        for topic in list(self.subs):
+            if topic not in want:
+                self.destroy_subscription(self.subs.pop(topic))
+                self.get_logger().info(f"unsubscribed {topic}: no client wants it")
+        for topic in want - set(self.subs):
+            if topic not in self.types:
+                continue  # the scene needs body/state, which is not on the graph (yet)
+            ch = self.channels[topic]
+            is_state = topic == STATE_TOPIC
+            self.subs[topic] = self.create_subscription(
+                message_class(self.types[topic]), topic,
+                (lambda data, c=ch, t=topic: self._on_state(c, t, data)) if is_state else
+                (lambda data, c=ch, t=topic: self._forward(c, t, data)), self._qos(topic), raw=True)
+            self.get_logger().info(f"subscribed {topic} for Foxglove")
+
+    def _forward(self, ch, topic: str, data: bytes) -> None:
+        ch.log(data, log_time=self.now_ns())
+        self.forwarded[topic] += 1
+
+    def _on_state(self, ch, topic: str, data: bytes) -> None:
+        t = self.now_ns()
+        if self.sinks[topic] > 0:
+            ch.log(data, log_time=t)
+            self.forwarded[topic] += 1
+        now = time.monotonic()
+        if now - self.last_scene < self.scene_period:
+            return
+        self.last_scene = now
+        from rclpy.serialization import deserialize_message
+
+        msg = deserialize_message(data, message_class(self.types[topic]))
+        pos = np.asarray(msg.position, dtype=float)
+        if not (pos.size and np.all(np.isfinite(pos))):
+            return  # the robot without ground truth: nothing to draw
+        grip = self.grip(msg.alpha, msg.friction_coefficient, msg.resting_length)
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.scene_ch.log(json.dumps(scene.scene_update(stamp_ns, pos, msg.alpha, grip, msg.phase)).encode(),
+                          log_time=t)
+        self.tf_ch.log(json.dumps(scene.frame_transforms(stamp_ns, pos)).encode(), log_time=t)
+        if self.start_com is None:
+            self.start_com = float(pos.mean())
+        self.metrics_ch.log(json.dumps(scene.metrics(pos, self.start_com, msg.phase)).encode(), log_time=t)
+        self.forwarded[scene.SCENE_TOPIC] += 1
+
+    # ------------------------------------------------------------------ requests from the server's threads
+    def handle_requests(self) -> None:
+        changed = False
+        while True:
+            try:
+                req = self.requests.get_nowait()
+            except queue.Empty:
+                break
+            kind = req[0]
+            if kind in ("subscribe", "unsubscribe"):
+                topic = self.topic_of.get(req[1])
+                if topic is None:
+                    continue
+                self.sinks[topic] += 1 if kind == "subscribe" else -1
+                self.get_logger().info(f"client {req[2]} {kind}d {topic}")
+                changed = True
+            elif kind == "advertise":
+                self._client_advertise(*req[1:])
+            elif kind == "unadvertise":
+                pub = self.client_pubs.pop((req[1], req[2]), None)
+                if pub is not None:
+                    self.destroy_publisher(pub)
+            elif kind == "publish":
+                pub = self.client_pubs.get((req[1], req[2]))
+                if pub is None:
+                    self.refused += 1
+                    continue
+                pub.publish(req[3])
+        if changed:
+            self._update_subscriptions()
+
+    def _client_advertise(self, client: int, chan: int, topic: str, encoding: str, schema_name: str) -> None:
+        reason = None
+        if NEVER_FROM_CLIENTS.match(topic):
+            reason = "a topic of the control loop or the tools; clients never publish there"
+        elif not self.client_publish_re.search(topic):
+            reason = f"clients may publish only on topics matching {self.client_publish_re.pattern}"
+        elif encoding != "cdr":
+            reason = f"encoding {encoding!r}: only cdr is forwarded to ROS"
+        if reason is None:
+            try:
+                msg_type = message_class(ros2msg.normalize(schema_name))
+            except (InspectError, BagError, ValueError) as exc:
+                reason = str(exc)
+        if reason is not None:
+            self.client_pubs[(client, chan)] = None
+            text = f"refused client {client}'s channel {topic} [{schema_name}]: {reason}"
+            self.get_logger().warning(text)
+            self.status(text)
+            return
+        self.client_pubs[(client, chan)] = self.create_publisher(msg_type, topic, 10)
+        self.get_logger().info(f"client {client} publishes on {topic} [{schema_name}]")
+
+    def status(self, message: str) -> None:
+        from foxglove import StatusLevel
+
+        self.server.publish_status(message, StatusLevel.Error)
+
+    # ------------------------------------------------------------------ parameters
+    def _param_nodes(self) -> list[str]:
+        out = []
+        for name, ns in self.get_node_names_and_namespaces():
+            fqn = f"{ns.rstrip('/')}/{name}"
+            if exposed_parameters(fqn):
+                out.append(fqn)
+        return sorted(out, key=lambda n: (len(n), n))
+
+    def get_parameters(self, names: list[str]) -> list:
+        from rcl_interfaces.srv import GetParameters
+
+        wanted: dict[str, list[str]] = {}
+        if not names:
+            for fqn in self._param_nodes():
+                wanted[fqn] = list(exposed_parameters(fqn))
+        for full in names:
+            fqn, _, p = full.rpartition(".")
+            if p in exposed_parameters(fqn):
+                wanted.setdefault(fqn, []).append(p)
+        order = list(wanted)
+        answers = self.calls.call_many([(GetParameters, f"{fqn}/get_parameters", GetParameters.Request(names=wanted[fqn]))
+                                        for fqn in order])
+        out = []
+        for fqn, res in zip(order, answers):
+            if res is None:
+                continue
+            for p, v in zip(wanted[fqn], res.values):
+                value = _from_ros_value(v)
+                if value is not None:
+                    out.append(fox_parameter(f"{fqn}.{p}", value))
+        return out
+
+    def set_parameters(self, parameters: list) -> list:
+        from rcl_interfaces.msg import Parameter as RosParameter
+        from rcl_interfaces.srv import SetParameters
+
+        names = []
+        for fp in parameters:
+            fqn, _, p = fp.name.rpartition(".")
+            names.append(fp.name)
+            if p not in exposed_parameters(fqn):
+                text = f"{fp.name}: not settable from Foxglove (segments: {', '.join(SEGMENT_PARAMS)}; plant: alpha)"
+                self.get_logger().warning(text)
+                self.status(text)
+                continue
+            try:
+                value = _to_ros_value(fp.get_value())
+                res = self.calls.call(SetParameters, f"{fqn}/set_parameters",
+                                      SetParameters.Request(parameters=[RosParameter(name=p, value=value)]))
+            except BridgeError as exc:
+                self.status(f"{fp.name}: {exc}")
+                continue
+            result = res.results[0]
+            if result.successful:
+                self.get_logger().info(f"set {fp.name} = {fp.get_value()}")
+            else:
+                text = f"{fp.name} = {fp.get_value()} refused: {result.reason}"
+                self.get_logger().warning(text)
+                self.status(text)
+        return self.get_parameters(names)
+
+    def _on_parameter_event(self, event) -> None:
+        exposed = exposed_parameters(event.node)
+        changed = [fox_parameter(f"{event.node}.{p.name}", _from_ros_value(p.value))
+                   for p in list(event.changed_parameters) + list(event.new_parameters)
+                   if p.name in exposed and f"{event.node}.{p.name}" in self.param_subscribed]
+        if changed:
+            self.server.publish_parameter_values(changed)
+
+    # ------------------------------------------------------------------ diagnostics
+    def stats(self) -> dict[str, Any]:
+        return {"advertised": sorted(t for t, c in self.channels.items() if c is not None),
+                "ros_subscriptions": sorted(self.subs), "forwarded": dict(self.forwarded),
+                "outbox_full_events": dict(self.drops.events), "refused_client_messages": self.refused}
+
+    def _publish_diagnostics(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        s = self.stats()
+        drops = sum(s["outbox_full_events"].values())
+        values = [KeyValue(key="advertised_topics", value=str(len(s["advertised"]))),
+                  KeyValue(key="ros_subscriptions", value=str(len(s["ros_subscriptions"]))),
+                  KeyValue(key="forwarded", value=str(sum(s["forwarded"].values()))),
+                  KeyValue(key="outbox_full_events", value=str(drops)),
+                  KeyValue(key="refused_client_messages", value=str(self.refused))]
+        status = DiagnosticStatus(level=DiagnosticStatus.WARN if drops else DiagnosticStatus.OK,
+                                  name=f"{self.get_fully_qualified_name()}: Foxglove bridge",
+                                  message=f"{self.url()}; {drops} outbox-full events (slow clients)", values=values)
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+    def close(self) -> None:
+        self.server.stop()
+        logging.getLogger("foxglove").removeHandler(self.drops)
+        self.calls.close()
+        self.destroy_node()
+
+
+STOP = threading.Event()
+
+
+@contextlib.contextmanager
+def _ros_context(args, domain: int | None):
+    """rclpy.init with our own SIGINT/SIGTERM handling (as plant_sim.node): the signal ends the
+    spin loop between callbacks, so a Ctrl-C leaves no FATAL in the log."""
+    from rclpy.signals import SignalHandlerOptions
+
+    kwargs = {"domain_id": domain} if domain is not None else {}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = {sig: signal.signal(sig, lambda *_: STOP.set()) for sig in (signal.SIGINT, signal.SIGTERM)} \
+        if main_thread else {}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        rclpy.try_shutdown()
+
+
+def run(*, host: str = "127.0.0.1", port: int = 8765, domain: int | None = None, topics: str | None = None,
+        time_mode: str = "auto", scene_rate: float = 30.0, client_publish: str = DEFAULT_CLIENT_PUBLISH,
+        backlog: int = 1024, ros_args: list[str] | None = None, out=sys.stderr) -> dict[str, Any]:
+    """Serve until SIGINT/SIGTERM; returns the bridge's counts."""
+    import foxglove
+
+    logging.basicConfig(level=logging.WARNING, format="[%(levelname)s] [%(name)s]: %(message)s")
+    logging.getLogger("foxglove").setLevel(logging.INFO)
+    foxglove.set_log_level("INFO")
+    STOP.clear()
+    with _ros_context(["foxglove", "--ros-args", *ros_args] if ros_args else ["foxglove"], domain):
+        bridge = Bridge(host=host, port=port, topics=topics, time_mode=time_mode, scene_rate=scene_rate,
+                        client_publish=client_publish, backlog=backlog)
+        from rclpy.experimental import EventsExecutor
+
+        ex = EventsExecutor()
+        ex.add_node(bridge)
+        print(f"{READY}{bridge.url()}: in Foxglove, Open connection > Foxglove WebSocket > "
+              f"{bridge.url()}", file=out, flush=True)
+        try:
+            while rclpy.ok() and not STOP.is_set():  # not spin(): EventsExecutor.spin() swallows exceptions
+                ex.spin_once(timeout_sec=0.02)
+                bridge.handle_requests()
+        finally:
+            stats = bridge.stats()
+            bridge.close()
+        print("foxglove bridge " + json.dumps({k: stats[k] for k in ("forwarded", "outbox_full_events",
+                                                                     "refused_client_messages")}), file=out, flush=True)
+        return stats
+
+
+def main(args=None) -> None:
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv if args is None else args
+    ap = argparse.ArgumentParser(prog="foxglove_bridge", description=__doc__.splitlines()[0])
+    add_options(ap)
+    opts = ap.parse_args(remove_ros_args(args=argv)[1:])
+    ros_args = argv[argv.index("--ros-args") + 1:] if "--ros-args" in argv else None
+    try:
+        run(host=opts.host, port=opts.port, topics=opts.topics, time_mode=opts.time, scene_rate=opts.scene_rate,
+            client_publish=opts.client_publish, backlog=opts.backlog, ros_args=ros_args)
+    except BridgeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
