@@ -28,7 +28,7 @@ class Client:
         while True:
             try:
                 self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5,
-                                  max_size=None)
+                                  max_size=None).__enter__()  # websockets 17 wants the context-manager form
                 break
             except (OSError, TimeoutError):
                 if time.monotonic() > deadline:

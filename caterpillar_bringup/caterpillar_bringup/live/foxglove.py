@@ -264,7 +264,8 @@ class Bridge(Node):
                 supported_encodings=["cdr", "json"], message_backlog_size=backlog)
         except Exception as exc:  # port in use, bad host
             self.calls.close()
-            raise BridgeError(f"cannot serve on {host}:{port}: {exc}") from None
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise BridgeError(f"cannot serve on {host}:{port}: {reason}") from None
         self.host = host
         self.channels: dict[str, Any] = {}  # topic -> foxglove.Channel
         self.topic_of: dict[int, str] = {}  # channel id -> topic
@@ -634,12 +635,28 @@ def _ros_context(args, domain: int | None):
         rclpy.try_shutdown()
 
 
+def validate(*, port: int, topics: str | None, client_publish: str, backlog: int, scene_rate: float) -> None:
+    """Refuse bad options before any node starts."""
+    if not 0 <= port <= 65535:
+        raise BridgeError(f"invalid --port {port}: 0-65535 (0 picks a free port)")
+    if backlog < 1:
+        raise BridgeError(f"invalid --backlog {backlog}: at least 1 message")
+    if not scene_rate > 0:
+        raise BridgeError(f"invalid --scene-rate {scene_rate}: must be > 0")
+    for flag, text in (("--topics", topics), ("--client-publish", client_publish)):
+        try:
+            re.compile(text or "")
+        except re.error as exc:
+            raise BridgeError(f"invalid {flag} {text!r}: not a regular expression ({exc})") from None
+
+
 def run(*, host: str = "127.0.0.1", port: int = 8765, domain: int | None = None, topics: str | None = None,
         time_mode: str = "auto", scene_rate: float = 30.0, client_publish: str = DEFAULT_CLIENT_PUBLISH,
         backlog: int = 1024, ros_args: list[str] | None = None, out=sys.stderr) -> dict[str, Any]:
     """Serve until SIGINT/SIGTERM; returns the bridge's counts."""
     import foxglove
 
+    validate(port=port, topics=topics, client_publish=client_publish, backlog=backlog, scene_rate=scene_rate)
     logging.basicConfig(level=logging.WARNING, format="[%(levelname)s] [%(name)s]: %(message)s")
     logging.getLogger("foxglove").setLevel(logging.INFO)
     foxglove.set_log_level("INFO")

@@ -1,0 +1,404 @@
+"""The Foxglove bridge, tested as a Foxglove client would use it.
+
+The client (tests/foxglove_client.py) speaks the WebSocket protocol itself (subprotocol
+foxglove.sdk.v1, JSON ops, binary frames) and decodes the forwarded CDR with rosbags from
+the advertised schema text, independently of rclpy and of the bridge. Graphs and bridges
+are real processes on the test's own ROS_DOMAIN_ID.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.foxglove_client import Client, free_port, ros2_decoder
+
+EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def start_launch(*args, domain: int, log_dir: Path) -> subprocess.Popen:
+    cmd = [EXE, "launch", "--domain", str(domain), "--log-dir", str(log_dir), "--json", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def start_bridge(port: int, domain: int, *args) -> subprocess.Popen:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    return subprocess.Popen([EXE, "foxglove", "--port", str(port), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+def stop(proc: subprocess.Popen, timeout: float = 30) -> tuple[str, str]:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    return proc.communicate(timeout=timeout)
+
+
+def wait_for_line(path: Path, needle: str, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and needle in path.read_text(errors="replace"):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{needle!r} never appeared in {path}")
+
+
+def bag_messages(path: Path, topic: str) -> dict[int, tuple[bytes, object]]:
+    """tick -> (raw bytes, decoded) of a recorded topic, read with mcap-ros2-support."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out = {}
+    with open(path, "rb") as fh:
+        for _, _, msg, decoded in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=[topic]):
+            out[decoded.tick] = (msg.data, decoded)
+    return out
+
+
+# ---------------------------------------------------------------------------- no ROS: the scene
+def test_scene_draws_every_mass_spring_and_leg_at_the_body_state():
+    from caterpillar_bringup.live import scene
+
+    x = np.array([0.0, 0.5, 1.0, 1.5])  # cm
+    alpha = np.array([10.0, 0.0, 10.0, 0.0])
+    grip = np.array([True, False, False, False])
+    phase = np.array([0.0, math.pi, 2 * math.pi - 1e-9])
+    update = json.loads(json.dumps(scene.scene_update(1_500_000_000, x, alpha, grip, phase)))
+    (entity,) = update["entities"]
+    assert entity["timestamp"] == {"sec": 1, "nsec": 500_000_000} and entity["frame_id"] == "world"
+    assert [s["pose"]["position"]["x"] for s in entity["spheres"]] == pytest.approx(x / 100)  # cm -> m
+    legs = [c for c in entity["cubes"] if c["size"]["z"] == pytest.approx(scene.LEG_H)]
+    assert [c["pose"]["position"]["x"] for c in legs] == pytest.approx([0.0, 0.01])  # the legged masses only
+    assert legs[0]["color"] == scene.GRIP and legs[1]["color"] == scene.SLIDE
+    springs = entity["lines"][0]
+    assert len(springs["points"]) == 2 * 3 and springs["type"] == 2  # a line list: one segment per spring
+    first, last = springs["colors"][0], springs["colors"][-1]
+    for key in "rgb":  # the colour of a phase is cyclic: 0 and 2 pi look the same, pi is the opposite hue
+        assert first[key] == pytest.approx(last[key], abs=1e-6)
+    assert springs["colors"][2] != first
+    tf = scene.frame_transforms(0, x)["transforms"]
+    assert {t["child_frame_id"]: t["translation"]["x"] for t in tf} == pytest.approx({"body": 0.0, "caterpillar": 0.0075})
+
+
+def test_bad_bridge_options_are_one_line_errors(tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        for args, needle in ((["--port", "70000"], "--port 70000"), (["--topics", "(", "--port", "0"], "regular expression"),
+                             (["--port", str(port)], f"127.0.0.1:{port}")):
+            out = subprocess.run([EXE, "foxglove", *args], capture_output=True, text=True, timeout=60,
+                                 env=dict(os.environ, ROS_DOMAIN_ID="231"))
+            assert out.returncode == 2, (args, out.stderr)
+            lines = out.stderr.strip().splitlines()
+            assert len(lines) == 1 and needle in lines[0] and "caterpillar foxglove: error:" in lines[0], out.stderr
+
+
+# ---------------------------------------------------------------------------- a lockstep run
+@pytest.mark.ros
+def test_a_client_gets_every_topic_raw_with_the_recorders_schema_and_the_runs_time(ros_domain, tmp_path):
+    port = free_port()
+    bag = tmp_path / "run.mcap"
+    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", "20", "--record", str(bag),
+                        "--foxglove", str(port), domain=ros_domain, log_dir=tmp_path)
+    try:
+        client, idle = Client(port), Client(port)
+        state_ch = client.channel("/caterpillar/body/state")
+        phase_ch = client.channel("/caterpillar/segment_1/phase")
+        scene_ch = client.channel("/caterpillar/scene")
+        assert {"time", "parameters", "services"} <= set(client.server_info["capabilities"])
+        subs = {client.subscribe(state_ch["id"]): "state", client.subscribe(phase_ch["id"]): "phase",
+                client.subscribe(scene_ch["id"]): "scene"}
+        client.pump(60, until=lambda: len(client.messages) > 300 and len(client.of(3)) > 5)
+        idle.pump(1.0)
+        advertised = {c["topic"]: c for c in client.channels.values()}
+    finally:
+        out, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err
+    for c in (client, idle):
+        c.close()
+    graph_topics = {f"/caterpillar/segment_{k}/{t}" for k in range(3) for t in ("phase", "shear")} | {
+        "/caterpillar/body/state", "/caterpillar/body/markers", "/clock"}
+    assert graph_topics <= set(advertised), sorted(advertised)
+    # the same schema text the recorder wrote, with the ROS 2 type as schema name, cdr, raw
+    from mcap.reader import make_reader
+
+    with open(bag, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    recorded = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
+    for topic in graph_topics:
+        ch = advertised[topic]
+        assert ch["encoding"] == "cdr" and ch["schemaEncoding"] == "ros2msg"
+        assert ch["schemaName"] == recorded[topic].name and ch["schema"] == recorded[topic].data.decode(), topic
+    # only what it subscribed to: a client that subscribed to nothing got no message
+    assert {s for s, _, _ in client.messages} <= set(subs) and not idle.messages
+    # the bytes the plant published (the recorder's copy), decoded by rosbags to the same values
+    decode = ros2_decoder(state_ch)
+    states = bag_messages(bag, "/caterpillar/body/state")
+    got = client.of(1)
+    assert len(got) > 50
+    for log_time, payload in got:
+        msg = decode(payload)
+        raw, ref = states[msg.tick]
+        assert payload == raw
+        assert list(msg.position) == list(ref.position) and list(msg.phase) == list(ref.phase)
+        # log time is the run's simulated time (/clock), not the wall clock
+        assert abs(log_time - msg.tick * 10_000_000) <= 200_000_000, (log_time, msg.tick)
+    phases = bag_messages(bag, "/caterpillar/segment_1/phase")
+    decode_phase = ros2_decoder(phase_ch)
+    for _, payload in client.of(2):
+        m = decode_phase(payload)
+        assert m.segment == 1 and m.theta == phases[m.tick][1].theta
+    # the server broadcast the run's time: multiples of the control tick, never backwards, within the run
+    assert len(client.times) > 50 and client.times == sorted(client.times)
+    assert all(t % 10_000_000 == 0 and t <= 20_000_000_000 for t in client.times)
+    # the scene: a sphere per mass where the recorded body was at the scene's time
+    by_stamp = {ref.header.stamp.sec * 10**9 + ref.header.stamp.nanosec: ref for _, ref in states.values()}
+    for _, payload in client.of(3):
+        (entity,) = json.loads(payload)["entities"]
+        ts = entity["timestamp"]["sec"] * 10**9 + entity["timestamp"]["nsec"]
+        ref = by_stamp[ts]
+        assert [s["pose"]["position"]["x"] for s in entity["spheres"]] == pytest.approx(
+            [x / 100 for x in ref.position], abs=1e-12)
+    # the shipped layout shows only topics the bridge serves
+    layout = json.loads((ROOT / "docs" / "foxglove_layout.json").read_text())
+    from caterpillar_bringup.live import layout as layout_mod
+
+    assert layout_mod.topics_in(layout) <= set(advertised), layout_mod.topics_in(layout) - set(advertised)
+
+
+# ---------------------------------------------------------------------------- parameters and services
+@pytest.mark.ros
+def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    port = free_port()
+    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", "600", "--foxglove", str(port),
+                        domain=ros_domain, log_dir=tmp_path)
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete")
+        client = Client(port)
+        client.pump(2.0)
+        client.send({"op": "getParameters", "parameterNames": [], "id": "all"})
+        client.pump(20, until=lambda: client.ops("parameterValues"))
+        values = {p["name"]: p["value"] for p in client.ops("parameterValues")[0]["parameters"]}
+        # model_ii.yaml's values and layout (section 2.5, resampled to 4 masses: legs at 0 and 2)
+        assert values["/caterpillar/segment_1.omega"] == pytest.approx(3.14)
+        assert values["/caterpillar/segment_2.epsilon"] == pytest.approx(0.2)
+        assert values["/caterpillar/plant.alpha"] == [10.0, 0.0, 10.0, 0.0]
+        assert not any(name.endswith(".L_bar") for name in values)  # only the settable ones are shown
+        client.send({"op": "subscribeParameterUpdates", "parameterNames": ["/caterpillar/segment_1.omega"]})
+        client.send({"op": "setParameters", "id": "set", "parameters": [
+            {"name": "/caterpillar/segment_1.omega", "value": 2.5},
+            {"name": "/caterpillar/segment_2.epsilon", "value": -1.0},
+            {"name": "/caterpillar/plant.alpha", "value": [10.0, 0.0]}]})
+        client.pump(20, until=lambda: any(o.get("id") == "set" for o in client.ops("parameterValues")))
+        reply = {p["name"]: p["value"] for o in client.ops("parameterValues") if o.get("id") == "set"
+                 for p in o["parameters"]}
+        assert reply["/caterpillar/segment_1.omega"] == pytest.approx(2.5)
+        assert reply["/caterpillar/segment_2.epsilon"] == pytest.approx(0.2)  # refused: unchanged
+        assert reply["/caterpillar/plant.alpha"] == [10.0, 0.0, 10.0, 0.0]
+        client.pump(2.0, until=lambda: len(client.ops("status")) >= 2)
+        status = " | ".join(o["message"] for o in client.ops("status"))
+        assert "segment_2.epsilon" in status and "must be >= 0" in status, status
+        assert "plant.alpha" in status and "needs 4 entries" in status, status
+        # the node itself changed: asked over ROS by a probe that is not the bridge
+        from tests.test_graph import Probe
+        from rclpy.parameter_client import AsyncParameterClient
+
+        probe = Probe(ros_domain)
+        try:
+            pc = AsyncParameterClient(probe.node, "/caterpillar/segment_1")
+            assert pc.wait_for_services(10.0)
+            got = probe.wait_future(pc.get_parameters(["omega"]))
+            assert got.values[0].double_value == pytest.approx(2.5)
+        finally:
+            probe.close()
+        # set_grip from the service panel: a CDR request written by rosbags, not by rclpy
+        service = client.services["/caterpillar/set_grip"]
+        store = get_typestore(Stores.EMPTY)
+        for part, key in (("request", "SetGrip_Request"), ("response", "SetGrip_Response")):
+            store.register(get_types_from_msg(service[part]["schema"], f"caterpillar_msgs/srv/{key}"))
+        Req = store.types["caterpillar_msgs/srv/SetGrip_Request"]
+        client.call_service(service["id"], 7, store.serialize_cdr(Req(mass=2, alpha=0.0), Req.__msgtype__))
+        client.pump(20, until=lambda: client.service_responses)
+        (sid, call, enc, payload), = client.service_responses
+        res = store.deserialize_cdr(payload, "caterpillar_msgs/srv/SetGrip_Response")
+        assert (sid, call, enc) == (service["id"], 7, "cdr") and res.success, res
+        assert res.previous_alpha == 10.0
+        # and the body state forwarded afterwards carries it
+        state_ch = client.channel("/caterpillar/body/state")
+        client.messages.clear()
+        sub = client.subscribe(state_ch["id"])
+        decode = ros2_decoder(state_ch)
+        client.pump(20, until=lambda: any(decode(p).alpha[2] == 0.0 for _, p in client.of(sub)))
+        assert any(list(decode(p).alpha) == [10.0, 0.0, 0.0, 0.0] for _, p in client.of(sub))
+        client.close()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    log = (tmp_path / "foxglove.log").read_text()
+    assert "FATAL" not in log and "Traceback" not in log, log[-2000:]
+
+
+# ---------------------------------------------------------------------------- misbehaving clients
+@pytest.mark.ros
+def test_misbehaving_clients_are_dropped_and_the_graph_runs_on(ros_domain, tmp_path):
+    port = free_port()
+    bridge = start_bridge(port, ros_domain, "--backlog", "8")
+    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", "40", domain=ros_domain,
+                        log_dir=tmp_path)
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete")
+        rude = Client(port)
+        rude.channel("/caterpillar/body/state")
+        rude.ws.send(b"\x99not a protocol frame")
+        rude.ws.send("{not json")
+        rude.send({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 99999}]})
+        rude.send({"op": "unsubscribe", "subscriptionIds": [12345]})
+        rude.pump(1.0)
+        # a slow client: subscribed to everything, with a tiny receive buffer, and never reads
+        slow_sock = socket.create_connection(("127.0.0.1", port))
+        slow_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
+        from websockets.sync.client import connect
+
+        slow = connect(f"ws://127.0.0.1:{port}", sock=slow_sock, subprotocols=["foxglove.sdk.v1"],
+                       max_size=None).__enter__()
+        slow.recv(timeout=10)
+        time.sleep(1.0)
+        ids = []
+        try:
+            while True:
+                frame = slow.recv(timeout=1.0)
+                if isinstance(frame, str) and '"advertise"' in frame:
+                    ids += [c["id"] for c in json.loads(frame)["channels"]]
+        except TimeoutError:
+            pass
+        slow.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": c}
+                                                                    for i, c in enumerate(ids)]}))
+        # a client that vanishes mid-stream: subscribed, then its socket is cut without a close frame
+        gone = Client(port)
+        gone.subscribe(gone.channel("/caterpillar/body/state")["id"])
+        gone.pump(1.0)
+        gone.ws.socket.shutdown(socket.SHUT_RDWR)
+        gone.ws.socket.close()
+        # the graph runs on, and a well-behaved client is still served
+        good = Client(port)
+        sub = good.subscribe(good.channel("/caterpillar/body/state")["id"])
+        good.pump(20, until=lambda: len(good.of(sub)) > 20)
+        assert len(good.of(sub)) > 20
+        out, err = proc.communicate(timeout=180)
+        assert proc.returncode == 0, err
+        summary = json.loads(out)
+        assert summary["timing"]["ticks_per_s"] > 0
+        for c in (rude, good):
+            c.close()
+        slow.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        b_out, b_err = stop(bridge)
+    assert bridge.returncode == 0, b_err
+    assert "Unknown binary opcode" in b_err or "Invalid message" in b_err, b_err[-3000:]
+    assert "FATAL" not in b_err and "Traceback" not in b_err, b_err[-3000:]
+    stats = json.loads(b_err.strip().splitlines()[-1].split("foxglove bridge ", 1)[1])
+    assert stats["forwarded"]["/caterpillar/body/state"] > 20
+    assert sum(stats["outbox_full_events"].values()) >= 1, b_err[-3000:]
+
+
+# ---------------------------------------------------------------------------- clients publishing
+@pytest.mark.ros
+def test_clients_publish_only_where_allowed(ros_domain):
+    from rosbags.typesys import Stores, get_typestore
+
+    from tests.test_graph import Probe
+
+    port = free_port()
+    bridge = start_bridge(port, ros_domain)
+    probe = Probe(ros_domain)
+    try:
+        from geometry_msgs.msg import PointStamped
+
+        got = []
+        probe.node.create_subscription(PointStamped, "/clicked_point", got.append, 10)
+        client = Client(port)
+        client.pump(1.0)
+        client.send({"op": "advertise", "channels": [
+            {"id": 1, "topic": "/clicked_point", "encoding": "cdr", "schemaName": "geometry_msgs/msg/PointStamped"},
+            {"id": 2, "topic": "/caterpillar/segment_1/shear", "encoding": "cdr",
+             "schemaName": "caterpillar_msgs/msg/SegmentShear"},
+            {"id": 3, "topic": "/somewhere", "encoding": "cdr", "schemaName": "std_msgs/msg/String"}]})
+        client.pump(3.0, until=lambda: len(client.ops("status")) >= 2)
+        store = get_typestore(Stores.ROS2_JAZZY)
+        P = store.types["geometry_msgs/msg/PointStamped"]
+        H, T = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+        Pt = store.types["geometry_msgs/msg/Point"]
+        data = store.serialize_cdr(P(header=H(stamp=T(sec=1, nanosec=2), frame_id="world"), point=Pt(x=0.25, y=0.5, z=0.0)),
+                                   P.__msgtype__)
+        probe.spin_until(lambda: probe.node.count_publishers("/clicked_point") > 0, timeout=20)
+        for _ in range(20):
+            client.ws.send(b"\x01" + (1).to_bytes(4, "little") + data)
+            probe.spin_until(lambda: True, timeout=0.1)
+            probe.ex.spin_once(timeout_sec=0.1)
+            if got:
+                break
+        assert got and got[0].point.x == 0.25 and got[0].header.frame_id == "world"
+        client.ws.send(b"\x01" + (2).to_bytes(4, "little") + b"\x00\x01\x00\x00junk")
+        client.pump(0.5)
+        status = " | ".join(o["message"] for o in client.ops("status"))
+        assert "/caterpillar/segment_1/shear" in status and "never publish" in status, status
+        assert "/somewhere" in status and "may publish only" in status, status
+        assert probe.node.count_publishers("/caterpillar/segment_1/shear") == 0  # nothing was created for it
+        client.close()
+    finally:
+        probe.close()
+        _, b_err = stop(bridge)
+    stats = json.loads(b_err.strip().splitlines()[-1].split("foxglove bridge ", 1)[1])
+    assert stats["refused_client_messages"] >= 1
+
+
+# ---------------------------------------------------------------------------- replay
+@pytest.mark.ros
+def test_replay_foxglove_broadcasts_the_recordings_time(ros_domain, tmp_path):
+    from mcap.reader import make_reader
+
+    bag = ROOT / "bags" / "reference_model_ii.mcap"
+    port = free_port()
+    proc = subprocess.Popen([EXE, "replay", str(bag), "--rate", "2", "--domain", str(ros_domain), "--foxglove", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        client = Client(port)
+        sub = client.subscribe(client.channel("/caterpillar/body/state")["id"])
+        client.pump(30, until=lambda: len(client.of(sub)) > 30)
+    finally:
+        out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert f"ws://127.0.0.1:{port}" in err
+    with open(bag, "rb") as fh:
+        recorded = {m.log_time: m.data for _, ch, m in make_reader(fh).iter_messages() if ch.topic == "/caterpillar/body/state"}
+    with open(bag, "rb") as fh:
+        log_times = {m.log_time for _, _, m in make_reader(fh).iter_messages()}
+    assert len(client.times) > 30 and set(client.times) <= log_times
+    for log_time, payload in client.of(sub):
+        assert log_time in log_times
+        assert payload in recorded.values()
+    client.close()
+
+
+def test_the_committed_layout_is_what_layout_py_builds():
+    from caterpillar_bringup.live import layout
+
+    committed = json.loads((ROOT / "docs" / "foxglove_layout.json").read_text())
+    assert committed == layout.build(), "regenerate: scripts/env.sh python -m caterpillar_bringup.live.layout"
+    assert {"/caterpillar/scene", "/caterpillar/body/state", "/diagnostics"} <= layout.topics_in(committed)
