@@ -193,10 +193,14 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
         client.send({"op": "getParameters", "parameterNames": [], "id": "all"})
         client.pump(20, until=lambda: client.ops("parameterValues"))
         values = {p["name"]: p["value"] for p in client.ops("parameterValues")[0]["parameters"]}
-        # model_ii.yaml's values and layout (section 2.5, resampled to 4 masses: legs at 0 and 2)
+        # table 1's values, and Model (ii)'s legs resampled to 4 masses as the README says (mass i takes
+        # the leg of mass round(11 i / 3) of 1 0 0 1 1 1 1 0 0 1 1 0; the head none): legs on masses 0, 1
+        twelve = [1, 0, 0, 1, 1, 1, 1, 0, 0, 1, 1, 0]
+        layout = [10.0 * twelve[round(11 * i / 3)] for i in range(3)] + [0.0]
+        assert layout == [10.0, 10.0, 0.0, 0.0]
         assert values["/caterpillar/segment_1.omega"] == pytest.approx(3.14)
         assert values["/caterpillar/segment_2.epsilon"] == pytest.approx(0.2)
-        assert values["/caterpillar/plant.alpha"] == [10.0, 0.0, 10.0, 0.0]
+        assert values["/caterpillar/plant.alpha"] == layout
         assert not any(name.endswith(".L_bar") for name in values)  # only the settable ones are shown
         client.send({"op": "subscribeParameterUpdates", "parameterNames": ["/caterpillar/segment_1.omega"]})
         client.send({"op": "setParameters", "id": "set", "parameters": [
@@ -208,7 +212,7 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
                  for p in o["parameters"]}
         assert reply["/caterpillar/segment_1.omega"] == pytest.approx(2.5)
         assert reply["/caterpillar/segment_2.epsilon"] == pytest.approx(0.2)  # refused: unchanged
-        assert reply["/caterpillar/plant.alpha"] == [10.0, 0.0, 10.0, 0.0]
+        assert reply["/caterpillar/plant.alpha"] == layout
         client.pump(2.0, until=lambda: len(client.ops("status")) >= 2)
         status = " | ".join(o["message"] for o in client.ops("status"))
         assert "segment_2.epsilon" in status and "must be >= 0" in status, status
@@ -229,12 +233,12 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
         service = client.services["/caterpillar/set_grip"]
         store = get_typestore(Stores.EMPTY)
         for part, key in (("request", "SetGrip_Request"), ("response", "SetGrip_Response")):
-            store.register(get_types_from_msg(service[part]["schema"], f"caterpillar_msgs/srv/{key}"))
-        Req = store.types["caterpillar_msgs/srv/SetGrip_Request"]
-        client.call_service(service["id"], 7, store.serialize_cdr(Req(mass=2, alpha=0.0), Req.__msgtype__))
+            store.register(get_types_from_msg(service[part]["schema"], f"caterpillar_msgs/msg/{key}"))  # rosbags names
+        Req = store.types["caterpillar_msgs/msg/SetGrip_Request"]
+        client.call_service(service["id"], 7, store.serialize_cdr(Req(mass=1, alpha=0.0), Req.__msgtype__))
         client.pump(20, until=lambda: client.service_responses)
         (sid, call, enc, payload), = client.service_responses
-        res = store.deserialize_cdr(payload, "caterpillar_msgs/srv/SetGrip_Response")
+        res = store.deserialize_cdr(payload, "caterpillar_msgs/msg/SetGrip_Response")
         assert (sid, call, enc) == (service["id"], 7, "cdr") and res.success, res
         assert res.previous_alpha == 10.0
         # and the body state forwarded afterwards carries it
@@ -242,7 +246,7 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
         client.messages.clear()
         sub = client.subscribe(state_ch["id"])
         decode = ros2_decoder(state_ch)
-        client.pump(20, until=lambda: any(decode(p).alpha[2] == 0.0 for _, p in client.of(sub)))
+        client.pump(20, until=lambda: any(decode(p).alpha[1] == 0.0 for _, p in client.of(sub)))
         assert any(list(decode(p).alpha) == [10.0, 0.0, 0.0, 0.0] for _, p in client.of(sub))
         client.close()
     finally:
