@@ -258,10 +258,11 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
 
 # ---------------------------------------------------------------------------- misbehaving clients
 @pytest.mark.ros
+@pytest.mark.slow  # about 50 s: the slow client's socket buffers (several MB) fill first
 def test_misbehaving_clients_are_dropped_and_the_graph_runs_on(ros_domain, tmp_path):
     port = free_port()
-    bridge = start_bridge(port, ros_domain, "--backlog", "8")
-    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", "40", domain=ros_domain,
+    bridge = start_bridge(port, ros_domain, "--backlog", "64")
+    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", "600", domain=ros_domain,
                         log_dir=tmp_path)
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")
@@ -279,16 +280,11 @@ def test_misbehaving_clients_are_dropped_and_the_graph_runs_on(ros_domain, tmp_p
 
         slow = connect(f"ws://127.0.0.1:{port}", sock=slow_sock, subprotocols=["foxglove.sdk.v1"],
                        max_size=None).__enter__()
-        slow.recv(timeout=10)
-        time.sleep(1.0)
         ids = []
-        try:
-            while True:
-                frame = slow.recv(timeout=1.0)
-                if isinstance(frame, str) and '"advertise"' in frame:
-                    ids += [c["id"] for c in json.loads(frame)["channels"]]
-        except TimeoutError:
-            pass
+        while not ids:  # serverInfo, then the advertisements: all it will ever read
+            frame = slow.recv(timeout=10)
+            if '"advertise"' in frame:
+                ids = [c["id"] for c in json.loads(frame)["channels"]]
         slow.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": c}
                                                                     for i, c in enumerate(ids)]}))
         # a client that vanishes mid-stream: subscribed, then its socket is cut without a close frame
@@ -297,28 +293,44 @@ def test_misbehaving_clients_are_dropped_and_the_graph_runs_on(ros_domain, tmp_p
         gone.pump(1.0)
         gone.ws.socket.shutdown(socket.SHUT_RDWR)
         gone.ws.socket.close()
-        # the graph runs on, and a well-behaved client is still served
+        # the graph runs on, and a well-behaved client is still served, while the bridge counts the
+        # slow client's drops on /diagnostics (its outbox is bounded: the oldest message goes)
         good = Client(port)
         sub = good.subscribe(good.channel("/caterpillar/body/state")["id"])
-        good.pump(20, until=lambda: len(good.of(sub)) > 20)
-        assert len(good.of(sub)) > 20
-        out, err = proc.communicate(timeout=180)
-        assert proc.returncode == 0, err
-        summary = json.loads(out)
-        assert summary["timing"]["ticks_per_s"] > 0
+        diag_ch = good.channel("/diagnostics")
+        diag = good.subscribe(diag_ch["id"])
+        decode_state, decode_diag = ros2_decoder(good.channel("/caterpillar/body/state")), ros2_decoder(diag_ch)
+
+        def bridge_counts():
+            for _, payload in good.of(diag):
+                for st in decode_diag(payload).status:
+                    if "Foxglove bridge" in st.name:
+                        kv = {v.key: int(v.value) for v in st.values}
+                        if kv["outbox_full_events"] + kv["slow_clients_disconnected"] > 0:
+                            return kv
+            return None
+
+        good.pump(90, until=bridge_counts)
+        assert bridge_counts(), "the slow client never filled its outbox"
+        tick = max(decode_state(p).tick for _, p in good.of(sub))
+        good.pump(3.0)
+        assert max(decode_state(p).tick for _, p in good.of(sub)) > tick + 50  # and the run goes on
+        assert proc.poll() is None
         for c in (rude, good):
             c.close()
         slow.close()
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        _, err = stop(proc, timeout=60)
         b_out, b_err = stop(bridge)
+    assert proc.returncode == 130, err  # stopped by us, not failed
     assert bridge.returncode == 0, b_err
     assert "Unknown binary opcode" in b_err or "Invalid message" in b_err, b_err[-3000:]
     assert "FATAL" not in b_err and "Traceback" not in b_err, b_err[-3000:]
     stats = json.loads(b_err.strip().splitlines()[-1].split("foxglove bridge ", 1)[1])
     assert stats["forwarded"]["/caterpillar/body/state"] > 20
-    assert sum(stats["outbox_full_events"].values()) >= 1, b_err[-3000:]
+    # the slow client's outbox filled (the oldest dropped, counted), or it was disconnected for it
+    assert sum(stats["outbox_full_events"].values()) + stats["slow_clients_disconnected"] >= 1, b_err[-3000:]
+    print("bridge", stats)
 
 
 # ---------------------------------------------------------------------------- clients publishing

@@ -91,12 +91,15 @@ class DropCounter(logging.Handler):
     def __init__(self) -> None:
         super().__init__(level=logging.INFO)
         self.events: Counter = Counter()
+        self.disconnected = 0
 
     def emit(self, record: logging.LogRecord) -> None:
         text = record.getMessage()
         m = re.search(r"outbox for client (\S+) full", text)
         if m:
             self.events[m.group(1)] += 1
+        elif "control queue full" in text:  # the SDK drops a client whose control messages back up
+            self.disconnected += 1
 
 
 class Calls:
@@ -587,7 +590,8 @@ class Bridge(Node):
     def stats(self) -> dict[str, Any]:
         return {"advertised": sorted(t for t, c in self.channels.items() if c is not None),
                 "ros_subscriptions": sorted(self.subs), "forwarded": dict(self.forwarded),
-                "outbox_full_events": dict(self.drops.events), "refused_client_messages": self.refused}
+                "outbox_full_events": dict(self.drops.events), "slow_clients_disconnected": self.drops.disconnected,
+                "refused_client_messages": self.refused}
 
     def _publish_diagnostics(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -598,6 +602,7 @@ class Bridge(Node):
                   KeyValue(key="ros_subscriptions", value=str(len(s["ros_subscriptions"]))),
                   KeyValue(key="forwarded", value=str(sum(s["forwarded"].values()))),
                   KeyValue(key="outbox_full_events", value=str(drops)),
+                  KeyValue(key="slow_clients_disconnected", value=str(s["slow_clients_disconnected"])),
                   KeyValue(key="refused_client_messages", value=str(self.refused))]
         status = DiagnosticStatus(level=DiagnosticStatus.WARN if drops else DiagnosticStatus.OK,
                                   name=f"{self.get_fully_qualified_name()}: Foxglove bridge",
@@ -678,6 +683,7 @@ def run(*, host: str = "127.0.0.1", port: int = 8765, domain: int | None = None,
             stats = bridge.stats()
             bridge.close()
         print("foxglove bridge " + json.dumps({k: stats[k] for k in ("forwarded", "outbox_full_events",
+                                                                     "slow_clients_disconnected",
                                                                      "refused_client_messages")}), file=out, flush=True)
         return stats
 
