@@ -396,19 +396,23 @@ def test_replay_foxglove_broadcasts_the_recordings_time(ros_domain, tmp_path):
     try:
         client = Client(port)
         sub = client.subscribe(client.channel("/caterpillar/body/state")["id"])
-        client.pump(30, until=lambda: len(client.of(sub)) > 30)
+        client.pump(30, until=lambda: len(client.of(sub)) > 30 and len(client.times) > 30)
     finally:
         out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     assert f"ws://127.0.0.1:{port}" in err
     with open(bag, "rb") as fh:
-        recorded = {m.log_time: m.data for _, ch, m in make_reader(fh).iter_messages() if ch.topic == "/caterpillar/body/state"}
-    with open(bag, "rb") as fh:
-        log_times = {m.log_time for _, _, m in make_reader(fh).iter_messages()}
-    assert len(client.times) > 30 and set(client.times) <= log_times
+        recorded = {bytes(m.data) for _, ch, m in make_reader(fh).iter_messages() if ch.topic == "/caterpillar/body/state"}
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(bag, "rb") as fh:  # the recording holds /clock: replay republishes it, and that is the time
+        clock = {d.clock.sec * 10**9 + d.clock.nanosec for *_, d in
+                 make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/clock"])}
+    assert clock and len(client.times) > 30 and set(client.times) <= clock
+    assert client.times == sorted(client.times)
     for log_time, payload in client.of(sub):
-        assert log_time in log_times
-        assert payload in recorded.values()
+        assert log_time in clock  # the recording's time, not the wall clock
+        assert payload in recorded
     client.close()
 
 
