@@ -2,7 +2,7 @@
 #
 #   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
 #   make test       pytest on tests/ (PYTEST_ARGS="-k foo -x" passes options through)
-#   make demo       the node graph: Model (ii), 12 masses, lockstep, 60 s simulated; prints the summary
+#   make demo       the node graph: Model (ii) crawling, Model (iii) inching (rescaled feedback; DEMO_ARGS="--feedback printed"), recorded, inspected
 #   make clean      remove build/ install/ (keeps .venv)
 #   make distclean  also remove .venv
 #
@@ -23,6 +23,7 @@ SITE       := $(VENV)/lib/python$(PYVER)/site-packages
 ENV        := $(ROOT)/scripts/env.sh
 BUILD      := $(ROOT)/build
 PYTEST_ARGS ?=
+DEMO_ARGS   ?=
 # this machine's pip config names local file indexes that lack most projects: one warning each
 PIP_NOISE  := is ignored: it is neither a file nor a directory
 
@@ -93,8 +94,9 @@ test: setup
 	$(ENV) $(VPY) -m pytest $(PYTEST_ARGS)
 
 demo: setup
-	$(ENV) caterpillar launch --config model_ii --segments 12 --duration 60 --record bags/demo.mcap
-	$(ENV) caterpillar info bags/demo.mcap
+	$(ENV) caterpillar demo --out bags $(DEMO_ARGS)
+	$(ENV) caterpillar info bags/demo_model_ii.mcap
+	$(ENV) caterpillar info bags/demo_model_iii.mcap
 
 clean:
 	rm -rf $(BUILD) $(ROOT)/install

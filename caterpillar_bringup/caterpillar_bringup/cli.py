@@ -336,6 +336,14 @@ def cmd_check_board(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    from . import demo
+
+    demo.run(out=args.out, feedback=args.feedback, duration=args.duration, segments=args.segments,
+             foxglove=args.foxglove, progress=sys.stderr.isatty())
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from . import reproduce
 
@@ -482,6 +490,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration", metavar="YAML", help="actuator range and offsets (default: the defaults)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check_board)
+
+    p = sub.add_parser("demo", help="Model (ii) crawling and Model (iii) inching through the node graph, recorded")
+    p.add_argument("--feedback", choices=config.FEEDBACK_READINGS, default="rescaled",
+                   help="reading of the feedback term (default rescaled: sigma x 6; printed: table 1)")
+    p.add_argument("--duration", type=float, default=30.0, help="simulated seconds per model (default 30)")
+    p.add_argument("--segments", type=int, default=12, help="N, the number of masses (default 12)")
+    p.add_argument("--out", default="bags", help="folder for demo_model_ii.mcap and demo_model_iii.mcap")
+    p.add_argument("--foxglove", nargs="?", type=_port, const=8765, metavar="PORT",
+                   help="also serve each run to Foxglove on ws://127.0.0.1:PORT (default 8765)")
+    p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's figures 4, 5, 7 and 9 and its claims")
     p.add_argument("--out", required=True, help="output folder for PNGs, results.json and results.md")
