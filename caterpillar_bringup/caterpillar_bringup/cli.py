@@ -22,9 +22,10 @@ def _user_errors():
     from .bag.errors import BagError
     from .inspect_graph import InspectError
     from .launch import LaunchError
+    from .animate import AnimateError
     from .live.errors import BridgeError
 
-    return (*USER_ERRORS, LaunchError, BagError, InspectError, HardwareError, BridgeError)
+    return (*USER_ERRORS, LaunchError, BagError, InspectError, HardwareError, BridgeError, AnimateError)
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -258,6 +259,15 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_animate(args: argparse.Namespace) -> int:
+    from . import animate
+
+    n = animate.animate([animate.from_bag(args.bag)], args.out, fps=args.fps, speed=args.speed, start=args.start,
+                        end=args.end, dpi=args.dpi, progress=sys.stderr.isatty())
+    print(f"wrote {args.out} ({n} frames at {args.fps:g} fps, {args.speed:g}x)")
+    return 0
+
+
 def cmd_emulate_robot(args: argparse.Namespace) -> int:
     from plant_sim.emulator import RobotEmulator, RobotSpec
 
@@ -459,6 +469,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="PNG", help="write distance, phase difference and phases to this PNG")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("animate", help="draw the body from a recording over time to a GIF or MP4")
+    p.add_argument("bag")
+    p.add_argument("--out", required=True, help="crawl.gif (Pillow) or crawl.mp4 (ffmpeg)")
+    p.add_argument("--start", type=float, help="seconds from the start of the recording")
+    p.add_argument("--end", type=float, help="seconds from the start of the recording")
+    p.add_argument("--fps", type=float, default=15.0, help="frames per second of the animation (default 15)")
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per second of animation (default 1)")
+    p.add_argument("--dpi", type=int, default=80)
+    p.set_defaults(func=cmd_animate)
 
     p = sub.add_parser("emulate-robot", help="an emulated motor-driver board of the 4-segment robot on a pty")
     p.add_argument("--config", help="the body from a model config (robot_crawling, robot_inching, or a YAML file): "

@@ -257,6 +257,22 @@ def fig5(traj, seeds: int, reading: str, path: Path) -> None:
     plt.close(fig)
 
 
+def crawl_vs_inch(path: Path, quick: bool = False, progress: bool = False, duration: float = 40.0) -> Path:
+    """Models (ii) and (iii) side by side (rescaled reading, seed 0): crawling against inching.
+    Its own short runs, sampled every 50 ms (the main runs are sampled too coarsely to animate)."""
+    from . import animate
+
+    reading = readings()["rescaled"]
+    cfgs = [config.load(m, {**reading, "seed": 0, "duration": duration}) for m in ("model_ii", "model_iii")]
+    traj = reference.simulate(cfgs, record_dt=0.05)
+    panels = [animate.from_trajectory(traj, i, f"{LABEL[m]}: {g} (rescaled feedback)")
+              for i, (m, g) in enumerate((("model_ii", "crawling"), ("model_iii", "inching")))]
+    shown = 4.0 if quick else 8.0
+    animate.animate(panels, path, fps=8.0, speed=2.0, start=duration - shown, dpi=64, progress=progress,
+                    width=5.0)
+    return path
+
+
 def fig7(trajs: dict[str, Any], seeds: int, path: Path) -> None:
     plt = figures.pyplot()
     fig, ax = plt.subplots(3, len(trajs), figsize=(5.5 * len(trajs), 9), squeeze=False, sharex=True)
@@ -394,6 +410,7 @@ def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool
     fig7(robot_trajs, plan.seeds, outdir / "fig7.png")
     fig9(sweeps, outdir / "fig9.png")
     fig_scale(scan, config.RESCALED_FEEDBACK_SCALE, outdir / "scale_scan.png")
+    crawl_vs_inch(outdir / "crawl_vs_inch.gif", quick=quick, progress=progress)
     (outdir / "results.json").write_text(json.dumps(res, indent=1))
     (outdir / "results.md").write_text(markdown(res))
     print(markdown(res))
