@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import statistics
 import struct
 import subprocess
@@ -65,12 +66,15 @@ rclpy.init()
 node = rclpy.create_node("talker")
 pub = node.create_publisher(Header, "/caterpillar/talk", 10)
 end = time.time() + float(sys.argv[1])
-while time.time() < end:
-    h = Header()
-    ns = time.time_ns()
-    h.stamp.sec, h.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-    pub.publish(h)
-    time.sleep(0.01)
+try:
+    while time.time() < end and rclpy.ok():
+        h = Header()
+        ns = time.time_ns()
+        h.stamp.sec, h.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        pub.publish(h)
+        time.sleep(0.01)
+except (Exception, KeyboardInterrupt):  # stopped by the benchmark
+    pass
 """
 
 
@@ -135,7 +139,7 @@ def latency(domain: int, seconds: float, source: str = "graph") -> dict:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         for proc in reversed(procs):
-            proc.terminate()
+            proc.send_signal(signal.SIGINT)
             proc.communicate(timeout=60)
     # the same messages on both paths: compare over the stamps both received
     both = {s for _, s in bridged} & {s for _, s in direct}
