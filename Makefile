@@ -3,7 +3,8 @@
 #   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
 #   make test       pytest on tests/ (PYTEST_ARGS="-k foo -x" passes options through)
 #   make demo       the node graph: Model (ii) crawling, Model (iii) inching (rescaled feedback; DEMO_ARGS="--feedback printed"), recorded, inspected
-#   make clean      remove build/ install/ (keeps .venv)
+#   make colcon     the second build path: colcon build of the four packages into colcon_ws/ (scripts/colcon_build.sh)
+#   make clean      remove build/ install/ colcon_ws/ (keeps .venv)
 #   make distclean  also remove .venv
 #
 # Every step is guarded by a stamp file in .venv, so a second `make setup` does nothing.
@@ -40,7 +41,7 @@ STAMP_MSGS := $(VENV)/.stamp-caterpillar_msgs
 STAMP_EDIT := $(VENV)/.stamp-editable
 VENV_PTH   := $(SITE)/caterpillar_venv.pth
 
-.PHONY: setup test demo clean distclean
+.PHONY: setup test demo colcon clean distclean
 
 setup: $(STAMP_REQ) $(VENV_PTH) $(STAMP_MSGS) $(STAMP_EDIT)
 
@@ -98,8 +99,11 @@ demo: setup
 	$(ENV) caterpillar info bags/demo_model_ii.mcap
 	$(ENV) caterpillar info bags/demo_model_iii.mcap
 
+colcon: setup
+	scripts/colcon_build.sh $(ROOT)/colcon_ws
+
 clean:
-	rm -rf $(BUILD) $(ROOT)/install
+	rm -rf $(BUILD) $(ROOT)/install $(ROOT)/colcon_ws
 
 distclean: clean
 	rm -rf $(VENV)

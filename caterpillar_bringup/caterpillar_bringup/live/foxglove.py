@@ -354,6 +354,8 @@ class Bridge(Node):
             self.topic_of[ch.id()] = topic
             self.types[topic] = type_name
             self.get_logger().info(f"advertised {topic} [{type_name}] as channel {ch.id()}")
+            if topic == STATE_TOPIC and self._ros_topics_wanted() - set(self.subs):
+                self._update_subscriptions()  # the scene was asked for before the body appeared
         self._discover_services()
 
     def _discover_services(self) -> None:
