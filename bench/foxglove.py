@@ -163,8 +163,8 @@ def tick_rate(domain: int, mode: str, duration: float) -> float:
         def read():
             try:
                 subscribe_all(Client(port, timeout=60), duration * 20, stop)
-            except Exception as exc:  # the run ended under the reader
-                if not stop.is_set():
+            except Exception as exc:  # the run ended under the reader: the bridge stopped with it
+                if not stop.is_set() and proc.poll() is None:
                     print(f"client: {exc}", file=sys.stderr)
         th = threading.Thread(target=read, daemon=True)
         th.start()
