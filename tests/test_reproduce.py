@@ -22,6 +22,10 @@ def test_reproduce_quick_writes_figures_json_and_table(tmp_path):
     for name in ("fig4.png", "fig5_printed.png", "fig5_rescaled.png", "fig7.png", "fig9.png", "scale_scan.png"):
         data = (tmp_path / name).read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 20_000, name
+    from PIL import Image
+
+    gif = Image.open(tmp_path / "crawl_vs_inch.gif")  # Models (ii) and (iii) side by side
+    assert gif.format == "GIF" and gif.n_frames == 17 and gif.size[0] > 2 * gif.size[1]  # 4 s at 2x, 8 fps
     res = json.loads((tmp_path / "results.json").read_text())
     assert set(res["readings"]) == {"printed", "rescaled"}
     claims = res["claims"]

@@ -279,6 +279,8 @@ class Bridge(Node):
         self.client_pubs: dict[tuple[int, int], Any] = {}  # (client, client channel) -> ROS publisher or None
         self.forwarded: Counter = Counter()
         self.refused = 0
+        self.waiting_for_clock = 0
+        self.has_clock = False
         self.clock_ns: int | None = None
         self.last_scene = 0.0
         self.grip = scene.GripCriterion()
@@ -297,15 +299,14 @@ class Bridge(Node):
         from rcl_interfaces.msg import ParameterEvent
         from rosgraph_msgs.msg import Clock as ClockMsg
 
-        if time_mode != "wall":
-            self.create_subscription(ClockMsg, "/clock", self._on_clock,
-                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self._clock_type = ClockMsg
+        self.clock_sub = None  # /clock for the time, only while some client is subscribed to something
         self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, 100)
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.5, self._discover, clock=steady)
+        self.create_timer(1.0, self._discover, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self._discover()
 
@@ -336,6 +337,10 @@ class Bridge(Node):
         import foxglove
 
         for topic, types in self.get_topic_names_and_types():
+            if topic == "/clock" and not self.has_clock and self.count_publishers(topic) > 0:
+                self.has_clock = True
+                if any(n > 0 for n in self.sinks.values()):
+                    self._update_subscriptions()  # the time, for clients already watching
             if topic in self.channels or not self._wanted(topic) or not self.get_publishers_info_by_topic(topic):
                 continue
             if all(p.node_name == NODE_NAME for p in self.get_publishers_info_by_topic(topic)):
@@ -354,7 +359,7 @@ class Bridge(Node):
             self.topic_of[ch.id()] = topic
             self.types[topic] = type_name
             self.get_logger().info(f"advertised {topic} [{type_name}] as channel {ch.id()}")
-            if topic == STATE_TOPIC and self._ros_topics_wanted() - set(self.subs):
+            if topic == STATE_TOPIC and any(n > 0 for n in self.sinks.values()):
                 self._update_subscriptions()  # the scene was asked for before the body appeared
         self._discover_services()
 
@@ -414,7 +419,18 @@ class Bridge(Node):
             want.add(STATE_TOPIC)
         return want
 
+    def _sim_time(self) -> bool:
+        """Log and broadcast the run's time: /clock is on the graph (a lockstep run, a replay)."""
+        return self.time_mode == "auto" and self.has_clock
+
     def _update_subscriptions(self) -> None:
+        watching = any(n > 0 for n in self.sinks.values())
+        if watching and self.clock_sub is None and self._sim_time():
+            self.clock_sub = self.create_subscription(self._clock_type, "/clock", self._on_clock,
+                                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        elif not watching and self.clock_sub is not None:
+            self.destroy_subscription(self.clock_sub)
+            self.clock_sub, self.clock_ns = None, None
         want = self._ros_topics_wanted()
         for topic in list(self.subs):
             if topic not in want:
@@ -432,10 +448,16 @@ class Bridge(Node):
             self.get_logger().info(f"subscribed {topic} for Foxglove")
 
     def _forward(self, ch, topic: str, data: bytes) -> None:
+        if self.clock_ns is None and self._sim_time():
+            self.waiting_for_clock += 1  # no message with a wall-clock log time in a sim-time timeline
+            return
         ch.log(data, log_time=self.now_ns())
         self.forwarded[topic] += 1
 
     def _on_state(self, ch, topic: str, data: bytes) -> None:
+        if self.clock_ns is None and self._sim_time():
+            self.waiting_for_clock += 1
+            return
         t = self.now_ns()
         if self.sinks[topic] > 0:
             ch.log(data, log_time=t)
