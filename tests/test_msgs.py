@@ -48,17 +48,17 @@ def _round_trip(msg):
 EXPECTED_FIELDS = {
     SegmentPhase: {
         'header': 'std_msgs/Header', 'segment': 'uint32', 'tick': 'uint64',
-        'theta': 'double', 'resting_length': 'double',
+        'theta': 'double', 'resting_length': 'double', 'run_id': 'string',
     },
     SegmentShear: {
-        'header': 'std_msgs/Header', 'segment': 'uint32', 'tick': 'uint64', 'shear': 'double',
+        'header': 'std_msgs/Header', 'segment': 'uint32', 'tick': 'uint64', 'shear': 'double', 'run_id': 'string',
     },
     BodyState: {
         'header': 'std_msgs/Header', 'tick': 'uint64',
         'position': 'sequence<double>', 'velocity': 'sequence<double>',
         'alpha': 'sequence<double>', 'friction_coefficient': 'sequence<double>',
         'friction_force': 'sequence<double>', 'length': 'sequence<double>',
-        'resting_length': 'sequence<double>', 'phase': 'sequence<double>',
+        'resting_length': 'sequence<double>', 'phase': 'sequence<double>', 'run_id': 'string',
     },
     SetGrip.Request: {'mass': 'uint32', 'alpha': 'double'},
     SetGrip.Response: {'success': 'boolean', 'message': 'string', 'previous_alpha': 'double'},

@@ -14,6 +14,7 @@ import ctypes
 import os
 import random
 import re
+import secrets
 import signal
 import subprocess
 import sys
@@ -52,8 +53,14 @@ def segment_name(k: int) -> str:
     return f"segment_{k}"
 
 
+def new_run_id() -> str:
+    """A run id: when the run was described, and 24 random bits (two runs never share one)."""
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
+
+
 def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
-                    expect_state_subscribers: int = 1, startup_timeout: float = 60.0) -> dict[str, Any]:
+                    expect_state_subscribers: int = 1, startup_timeout: float = 60.0,
+                    run_id: str = "") -> dict[str, Any]:
     """The run's ROS 2 parameters file, one entry per node (fully qualified names)."""
     op = cfg.oscillator_params()
     theta0 = reference.initial_phases(cfg)
@@ -64,6 +71,7 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "integrator": cfg.integrator, "shear_source": cfg.shear_source, "clock_mode": clock_mode,
             "duration": cfg.duration, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
             "discovery_timeout": max(60.0, startup_timeout), "expect_state_subscribers": expect_state_subscribers,
+            "run_id": run_id,
         }}}
     for k in range(cfg.n_oscillators):
         out[f"{NAMESPACE}/{segment_name(k)}"] = {"ros__parameters": {
@@ -71,7 +79,7 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "omega": op.omega, "epsilon": op.epsilon, "sigma": op.sigma, "L_bar": op.L_bar, "A": op.A,
             "waveform": op.waveform, "initial_phase": float(theta0[k]), "control_dt": cfg.control_dt,
             "clock_mode": clock_mode, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
-            "discovery_timeout": max(60.0, startup_timeout),
+            "discovery_timeout": max(60.0, startup_timeout), "run_id": run_id,
             # no sim time: a lockstep segment stamps tick * control_dt itself and never reads the ROS clock,
             # so it needs no /clock subscription (only its neighbours' phases and its shear)
             "use_sim_time": False,
@@ -142,6 +150,7 @@ class Monitor:
     domain: int
     every: int  # keep one sample every `every` ticks
     n_masses: int = 0  # body states of another size are another graph's on the same domain: ignored
+    run_id: str = ""  # body states of another run are ignored
     samples: dict[int, Any] = field(default_factory=dict)
     last_tick: int = -1
     last: Any = None
@@ -181,7 +190,8 @@ class Monitor:
                 raise
 
     def _on_state(self, msg) -> None:
-        if self.n_masses and (len(msg.position) != self.n_masses or len(msg.phase) != self.n_masses - 1):
+        if msg.run_id != self.run_id or (self.n_masses and (len(msg.position) != self.n_masses
+                                                            or len(msg.phase) != self.n_masses - 1)):
             self.foreign += 1
             return
         now = time.monotonic()
@@ -250,7 +260,8 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-run-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     params_file = run_dir / "params.yaml"
-    params = node_parameters(cfg, clock_mode, input_timeout, startup_timeout=startup_timeout)
+    run_id = new_run_id()
+    params = node_parameters(cfg, clock_mode, input_timeout, startup_timeout=startup_timeout, run_id=run_id)
     if record:
         params[f"{NAMESPACE}/plant"]["ros__parameters"]["expect_observers"] = 1
     if hardware is not None:
@@ -272,7 +283,7 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]  # the monitor too
 
     every = max(1, round(record_dt / cfg.control_dt))
-    monitor = Monitor(chosen, every, cfg.segments)
+    monitor = Monitor(chosen, every, cfg.segments, run_id)
     monitor.start()
     if domain is None:  # an isolated domain: nobody else there
         time.sleep(0.3)
@@ -282,7 +293,7 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
             monitor.stop()
             chosen = pick_domain()
             env["ROS_DOMAIN_ID"] = str(chosen)
-            monitor = Monitor(chosen, every, cfg.segments)
+            monitor = Monitor(chosen, every, cfg.segments, run_id)
             monitor.start()
             time.sleep(0.3)
 
@@ -370,6 +381,7 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         if record:
             summary["recording"] = str(record)
         summary["domain_id"] = chosen
+        summary["run_id"] = run_id
         summary["log_dir"] = str(run_dir)
         return summary
     finally:

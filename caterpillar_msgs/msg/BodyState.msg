@@ -9,3 +9,4 @@ float64[] friction_force        # s_i = mu_i * xdot_i (eq. 2.4)
 float64[] length                # actual RTS lengths l_{k}, k = 0..N-2 (cm)
 float64[] resting_length        # commanded resting lengths L_{k} (cm)
 float64[] phase                 # theta_k of every segment for this tick, as the plant received them
+string run_id             # the run this message belongs to (the run file's run_id); other runs' messages are dropped

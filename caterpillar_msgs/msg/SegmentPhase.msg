@@ -5,3 +5,4 @@ uint32 segment           # segment index k
 uint64 tick              # control tick the phase was computed for
 float64 theta            # phase theta in [0, 2 pi) (rad)
 float64 resting_length   # target resting length L(theta) of this segment's RTS (cm), eq. 2.2 or 3.1
+string run_id             # the run this message belongs to (the run file's run_id); other runs' messages are dropped

@@ -103,6 +103,7 @@ class PlantNode(Node):
         self.declare_parameter("port", "")
         self.declare_parameter("calibration", "")  # YAML file (caterpillar calibrate); empty: defaults
         self.declare_parameter("reconnect_timeout", 0.0)  # serial: s to wait for a lost board (0: fail at once)
+        self.declare_parameter("run_id", "")  # messages of another run (same domain) are dropped
 
         g = self._get
         n = int(g("segments"))
@@ -126,6 +127,7 @@ class PlantNode(Node):
             raise ParameterError("backend", kind, "choose one of sim, serial")
         self.n = n
         self.K = n - 1
+        self.run_id = str(g("run_id"))
         self.dt = float(g("control_dt"))
         self.mode = g("clock_mode")
         if self.mode not in ("lockstep", "realtime"):
@@ -161,6 +163,7 @@ class PlantNode(Node):
         self.phases: dict[int, dict[int, tuple[float, float]]] = {}
         self.latest: dict[int, tuple[float, float]] = {}
         self.rejected = 0
+        self.foreign: dict[str, int] = {}  # messages of another run, by its run id
         self.t_start = time.monotonic()
         self.last_progress = time.monotonic()
         # jitter percentiles over the last 10,000 ticks; the maximum over the run
@@ -217,6 +220,13 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_phase(self, msg: SegmentPhase, k: int) -> None:
+        if msg.run_id != self.run_id:  # another run on this domain, or a node started from an old run file
+            self.foreign[msg.run_id] = self.foreign.get(msg.run_id, 0) + 1
+            self.get_logger().warning(
+                f"refused a phase of run {msg.run_id!r} on {self.phase_subs[k].topic_name} (this run is "
+                f"{self.run_id!r}): another run on this domain, or a node started from an old run file",
+                throttle_duration_sec=1.0)
+            return
         if not (math.isfinite(msg.theta) and math.isfinite(msg.resting_length) and msg.resting_length > 0):
             self.rejected += 1
             self.get_logger().warning(
@@ -358,7 +368,7 @@ class PlantNode(Node):
     def _publish_shear(self, reading: BodyReading, tick: int, t: float) -> None:
         st = stamp(t) if self.mode == "lockstep" else self.get_clock().now().to_msg()
         for k, pub in enumerate(self.shear_pubs):
-            msg = SegmentShear(segment=k, tick=tick, shear=float(reading.segment_shear[k]))
+            msg = SegmentShear(segment=k, tick=tick, shear=float(reading.segment_shear[k]), run_id=self.run_id)
             msg.header.stamp = st
             msg.header.frame_id = "body"
             pub.publish(msg)
@@ -371,7 +381,7 @@ class PlantNode(Node):
         msg = BodyState(tick=tick, position=r.position.tolist(), velocity=r.velocity.tolist(),
                         alpha=r.alpha.tolist(), friction_coefficient=r.friction_coefficient.tolist(),
                         friction_force=r.friction_force.tolist(), length=r.length.tolist(),
-                        resting_length=r.resting_length.tolist(), phase=theta.tolist())
+                        resting_length=r.resting_length.tolist(), phase=theta.tolist(), run_id=self.run_id)
         msg.header.stamp = stamp(t) if self.mode == "lockstep" else self.get_clock().now().to_msg()
         msg.header.frame_id = "body"
         self.state_pub.publish(msg)

@@ -70,6 +70,7 @@ class SegmentNode(Node):
         self.declare_parameter("startup_timeout", 60.0)
         self.declare_parameter("discovery_timeout", 60.0)
         self.declare_parameter("initial_tick", 0)  # a respawned node resumes here
+        self.declare_parameter("run_id", "")  # messages of another run (same domain) are dropped
 
         g = self._get
         self.k = int(g("segment"))
@@ -94,6 +95,7 @@ class SegmentNode(Node):
         if self.tick < 0:
             raise ParameterError("initial_tick", self.tick, "must be >= 0")
         self.has_rear, self.has_front = self.k > 0, self.k < n - 1
+        self.run_id = str(g("run_id"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # inputs by tick (lockstep) and the latest of each (realtime)
@@ -102,6 +104,7 @@ class SegmentNode(Node):
         self.front: dict[int, float] = {}
         self.latest = {"shear": 0.0, "rear": None, "front": None}
         self.rejected = 0
+        self.foreign: dict[str, int] = {}  # messages of another run, by its run id
         self.published = 0
 
         self.pub = self.create_publisher(SegmentPhase, "phase", EXCHANGE_QOS)
@@ -155,7 +158,19 @@ class SegmentNode(Node):
                                   throttle_duration_sec=1.0)
         return False
 
+    def _ours(self, msg, what: str) -> bool:
+        """Another run on the same domain (or an old run file) is never integrated."""
+        if msg.run_id == self.run_id:
+            return True
+        self.foreign[msg.run_id] = self.foreign.get(msg.run_id, 0) + 1
+        self.get_logger().warning(f"dropped a message of run {msg.run_id!r} on {what} (this run is "
+                                  f"{self.run_id!r}): another run on this domain, or an old run file",
+                                  throttle_duration_sec=1.0)
+        return False
+
     def _on_shear(self, msg: SegmentShear) -> None:
+        if not self._ours(msg, self.subs["shear"].topic_name):
+            return
         if not self._finite(msg.shear, self.subs["shear"].topic_name, msg.tick):
             return
         self.latest["shear"] = msg.shear
@@ -167,6 +182,8 @@ class SegmentNode(Node):
             self._advance()
 
     def _on_phase(self, msg: SegmentPhase, side: str) -> None:
+        if not self._ours(msg, self.subs[side].topic_name):
+            return
         if not self._finite(msg.theta, self.subs[side].topic_name, msg.tick):
             return
         self.latest[side] = msg.theta
@@ -230,6 +247,7 @@ class SegmentNode(Node):
         msg.tick = self.tick
         msg.theta = self.theta
         msg.resting_length = float(osc.resting_length(self.theta, self.params))
+        msg.run_id = self.run_id
         self.pub.publish(msg)
         self.published += 1
 
