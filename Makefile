@@ -1,7 +1,8 @@
 # Reproducible environment, build, tests and demo of this repository.
 #
 #   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
-#   make test       pytest on tests/ (PYTEST_ARGS="-k foo -x" passes options through)
+#   make test       pytest on tests/ (PYTEST_ARGS="-k foo -x" passes options through); as root it
+#                   first installs the Debian packages the multi-host tests need (system-deps)
 #   make demo       the node graph: Model (ii), 12 masses, lockstep, 60 s simulated; prints the summary
 #   make clean      remove build/ install/ (keeps .venv)
 #   make distclean  also remove .venv
@@ -39,7 +40,10 @@ STAMP_MSGS := $(VENV)/.stamp-caterpillar_msgs
 STAMP_EDIT := $(VENV)/.stamp-editable
 VENV_PTH   := $(SITE)/caterpillar_venv.pth
 
-.PHONY: setup test demo clean distclean
+# System tools from Debian's packages, declared in one place (command, package, what for).
+SYSTEM_PACKAGES := caterpillar_bringup/caterpillar_bringup/net/system_packages.txt
+
+.PHONY: setup system-deps test demo clean distclean
 
 setup: $(STAMP_REQ) $(VENV_PTH) $(STAMP_MSGS) $(STAMP_EDIT)
 
@@ -89,7 +93,12 @@ $(STAMP_EDIT): $(STAMP_REQ) $(PY_PKG_FILES) scripts/install_data_files.py
 	$(if $(PY_PKGS_HERE),$(VPY) scripts/install_data_files.py $(PY_PKGS_HERE))
 	touch $@
 
-test: setup
+# As rosdep would: install what is missing as root with apt-get, and say so; otherwise say
+# which tests will skip and what to install.
+system-deps:
+	@missing=$$(grep -v '^#' $(SYSTEM_PACKAGES) | while read -r cmd pkg _; do 	    [ -n "$$cmd" ] || continue; 	    PATH="$$PATH:/usr/sbin:/sbin" command -v "$$cmd" >/dev/null 2>&1 || echo "$$pkg"; done | sort -u | tr '\n' ' '); 	 if [ -z "$${missing// /}" ]; then exit 0; fi; 	 if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then 	     echo "make: installing Debian packages for the multi-host tests, as root (as rosdep would): $$missing"; 	     export DEBIAN_FRONTEND=noninteractive; 	     apt-get install -y -q $$missing >/dev/null 2>&1 	       || { apt-get update -q >/dev/null && apt-get install -y -q $$missing >/dev/null; }; 	 else 	     echo "make: not root (or no apt-get): the multi-host tests will skip; to run them: apt-get install $$missing"; 	 fi
+
+test: setup system-deps
 	$(ENV) $(VPY) -m pytest $(PYTEST_ARGS)
 
 demo: setup

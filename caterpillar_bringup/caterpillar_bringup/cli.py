@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import tempfile
 import time
@@ -22,8 +23,10 @@ def _user_errors():
     from .bag.errors import BagError
     from .inspect_graph import InspectError
     from .launch import LaunchError
+    from .net.errors import NetError
+    from .runfile import RunFileError
 
-    return (*USER_ERRORS, LaunchError, BagError, InspectError, HardwareError)
+    return (*USER_ERRORS, LaunchError, RunFileError, NetError, BagError, InspectError, HardwareError)
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -68,21 +71,92 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_launch(args: argparse.Namespace) -> int:
+def _describe(args: argparse.Namespace, cfg: config.ModelConfig, **extra):
     from . import launch
 
-    cfg = load_config(args)
+    return launch.describe(cfg, realtime=args.realtime, domain=args.domain, respawn=args.respawn,
+                           nodes_per_process=args.nodes_per_process, input_timeout=args.input_timeout,
+                           startup_timeout=args.startup_timeout, executor=args.executor,
+                           subnet=args.subnet or bool(args.run_file) or args.hosts is not None,
+                           record=args.record is not None, extra_remaps=args.remap, hardware=args.hardware,
+                           calibration=args.calibration, reconnect=args.reconnect,
+                           discovery_server=args.discovery_server or "",
+                           discovery_timeout=args.discovery_timeout, **extra)
+
+
+def _run_options_given(args: argparse.Namespace) -> list[str]:
+    given = [f"--{n}" for n in ("segments", "duration", "seed", "domain", "hardware") if getattr(args, n) is not None]
+    given += [f"--{n}" for n in ("set", "remap") if getattr(args, n)]
+    given += ["--realtime"] * args.realtime + ["--respawn"] * args.respawn
+    return given + (["--config"] if args.config != "model_ii" else [])
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    from . import launch, runfile
+
+    progress = sys.stderr.isatty() and not args.json
     if args.domain is not None:
         launch.validate_domain(args.domain)
-    summary = launch.run(cfg, realtime=args.realtime, domain=args.domain, respawn=args.respawn,
-                         nodes_per_process=args.nodes_per_process, input_timeout=args.input_timeout,
-                         startup_timeout=args.startup_timeout,
-                         executor=args.executor, progress=sys.stderr.isatty() and not args.json,
-                         log_dir=args.log_dir, subnet=args.subnet, extra_remaps=args.remap,
-                         record=args.record, hardware=args.hardware, calibration=args.calibration,
-                         reconnect=args.reconnect)
-    print_summary({"config": cfg.name, **summary}, args.json)
+    if args.hosts is not None:
+        from .net import hosts
+
+        if args.part or args.run_file:
+            raise launch.LaunchError("--hosts places every part itself: no --part or --run-file with it")
+        cfg = load_config(args)
+        spec = _describe(args, cfg)
+        summary = hosts.run_on_simulated_hosts(spec, args.hosts, loss=args.loss, record=args.record,
+                                               log_dir=args.log_dir, progress=progress)
+        print_summary({"config": cfg.name, **summary}, args.json)
+        return 0
+    if args.loss:
+        raise launch.LaunchError("--loss needs --hosts H: loss is injected on the simulated hosts' links")
+    run_file = Path(args.run_file) if args.run_file else None
+    if run_file is not None and run_file.exists():
+        given = _run_options_given(args)
+        if given:
+            raise runfile.RunFileError(f"{run_file} already describes the run: drop {', '.join(given)} "
+                                       f"(or remove the file to describe a new run)")
+        spec = runfile.RunSpec.load(run_file)
+        name = spec.config
+    else:
+        cfg = load_config(args)
+        spec = _describe(args, cfg)
+        name = cfg.name
+        if spec.domain < 0:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = spec.discovery.range
+            spec.domain = launch._free_domain()
+        if run_file is not None:
+            spec.write(run_file)
+            print(f"caterpillar launch: wrote the run file {run_file} (run {spec.run_id}, domain {spec.domain}): "
+                  f"start the other hosts' parts with --run-file {run_file} --part ...", file=sys.stderr)
+    parts = [runfile.parse_part(p, spec.n_oscillators) for p in args.part] or runfile.all_parts(spec, args.record)
+    summary = launch.run_parts(spec, parts, log_dir=args.log_dir, progress=progress)
+    if "distance_cm" in summary:
+        print_summary({"config": name, **summary}, args.json)
+    elif args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"run {summary['run_id']}: {', '.join(summary['parts'])} done ({summary['state']})")
     return 0
+
+
+def cmd_discovery_server(args: argparse.Namespace) -> int:
+    import os
+    import subprocess
+
+    from . import launch
+
+    cmd = launch.discovery_server_command(args.host, args.port)
+    print(f"caterpillar discovery-server: Fast DDS Discovery Server on {args.host}:{args.port}; start the "
+          f"run with --discovery-server {args.host if args.host != '0.0.0.0' else 'THIS_HOST'}:{args.port}",
+          file=sys.stderr, flush=True)
+    proc = subprocess.Popen(cmd, env=dict(os.environ))
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.terminate()
+        proc.wait(timeout=5)
+        return 0
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -343,7 +417,26 @@ def build_parser() -> argparse.ArgumentParser:
                    "within SECONDS (default 0: stop the run with an error)")
     p.add_argument("--remap", action="append", default=[], metavar="NODE:FROM:=TO",
                    help="an extra remap rule for one node (plant or segment_<k>); it takes precedence over the chain wiring")
+    p.add_argument("--run-file", metavar="RUN.yaml",
+                   help="the run description every host shares: written from the options if absent, read if present")
+    p.add_argument("--part", action="append", default=[], metavar="PART",
+                   help="this host's share of the run (repeatable): plant, segments=A-B, recorder=FILE.mcap, "
+                   "monitor, discovery-server; default: every part")
+    p.add_argument("--discovery-server", metavar="HOST:PORT",
+                   help="use the Fast DDS Discovery Server at HOST:PORT (caterpillar discovery-server, or "
+                   "--part discovery-server on that host); with --hosts: auto (on the plant's host)")
+    p.add_argument("--discovery-timeout", type=float, metavar="S",
+                   help="seconds the plant waits for every node of the run (default max(60, --startup-timeout))")
+    p.add_argument("--hosts", type=int, metavar="H",
+                   help="the same run on H hosts simulated here (network namespaces; needs root)")
+    p.add_argument("--loss", type=float, default=0.0, metavar="P",
+                   help="with --hosts: drop this fraction of the packets entering every host (0 <= P < 1)")
     p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("discovery-server", help="run a Fast DDS Discovery Server for multi-host runs")
+    p.add_argument("--host", default="0.0.0.0", help="address to listen on (default all)")
+    p.add_argument("--port", type=int, default=11811)
+    p.set_defaults(func=cmd_discovery_server)
 
     p = sub.add_parser("record", help="record topics to MCAP (rosbag2 layout) until Ctrl-C")
     p.add_argument("path", help="output .mcap file")

@@ -16,6 +16,7 @@ import random
 import re
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -30,8 +31,7 @@ import yaml
 
 from . import analysis, reference
 from .config import ModelConfig
-
-NAMESPACE = "/caterpillar"
+from .runfile import NAMESPACE, Discovery, Part, RunSpec, all_parts, segment_name
 # Measured here: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, 23 segment processes
 # (25 participants with the plant and the launcher) discover each other, 47 do not
 # (some pairs never match); SUBNET discovery has no such limit.
@@ -49,10 +49,6 @@ def validate_domain(domain: int) -> int:
     return domain
 
 
-def segment_name(k: int) -> str:
-    return f"segment_{k}"
-
-
 def new_run_id() -> str:
     """A run id: when the run was described, and 24 random bits (two runs never share one)."""
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
@@ -60,9 +56,10 @@ def new_run_id() -> str:
 
 def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
                     expect_state_subscribers: int = 1, startup_timeout: float = 60.0,
-                    run_id: str = "") -> dict[str, Any]:
+                    run_id: str = "", discovery_timeout: float | None = None) -> dict[str, Any]:
     """The run's ROS 2 parameters file, one entry per node (fully qualified names)."""
     op = cfg.oscillator_params()
+    discovery = max(60.0, startup_timeout) if discovery_timeout is None else float(discovery_timeout)
     theta0 = reference.initial_phases(cfg)
     out: dict[str, Any] = {
         f"{NAMESPACE}/plant": {"ros__parameters": {
@@ -70,7 +67,7 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "m": cfg.m, "k": cfg.k, "c": cfg.c, "dt": cfg.dt, "control_dt": cfg.control_dt, "L_bar": cfg.L_bar,
             "integrator": cfg.integrator, "shear_source": cfg.shear_source, "clock_mode": clock_mode,
             "duration": cfg.duration, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
-            "discovery_timeout": max(60.0, startup_timeout), "expect_state_subscribers": expect_state_subscribers,
+            "discovery_timeout": discovery, "expect_state_subscribers": expect_state_subscribers,
             "run_id": run_id,
         }}}
     for k in range(cfg.n_oscillators):
@@ -79,7 +76,7 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "omega": op.omega, "epsilon": op.epsilon, "sigma": op.sigma, "L_bar": op.L_bar, "A": op.A,
             "waveform": op.waveform, "initial_phase": float(theta0[k]), "control_dt": cfg.control_dt,
             "clock_mode": clock_mode, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
-            "discovery_timeout": max(60.0, startup_timeout), "run_id": run_id,
+            "discovery_timeout": discovery, "run_id": run_id,
             # no sim time: a lockstep segment stamps tick * control_dt itself and never reads the ROS clock,
             # so it needs no /clock subscription (only its neighbours' phases and its shear)
             "use_sim_time": False,
@@ -145,16 +142,23 @@ class Child:
 
 @dataclass
 class Monitor:
-    """Follows body/state in this process (its own rclpy context on the run's domain)."""
+    """Follows the run in this process (its own rclpy context on the run's domain): the
+    plant's status on /diagnostics, and body/state for progress, respawns and the summary."""
 
     domain: int
     every: int  # keep one sample every `every` ticks
     n_masses: int = 0  # body states of another size are another graph's on the same domain: ignored
-    run_id: str = ""  # body states of another run are ignored
+    run_id: str = ""  # body states and plant status of another run are ignored
+    name: str = "monitor"
+    follow_state: bool = True
     samples: dict[int, Any] = field(default_factory=dict)
     last_tick: int = -1
     last: Any = None
-    diagnostics: dict[str, float] | None = None
+    diagnostics: dict[str, float] | None = None  # the plant's realtime statistics
+    plant_state: str = ""  # waiting | running | complete, from the plant's status
+    plant_heard: float | None = None  # monotonic time of its last status
+    plant_tick: int = -1
+    foreign_plants: set = field(default_factory=set)  # run ids of other runs' plants heard here
     first_wall: float | None = None  # monotonic time of the first and last body state
     last_wall: float | None = None
     foreign: int = 0
@@ -168,8 +172,9 @@ class Monitor:
 
         self._ctx = rclpy.Context()
         rclpy.init(args=[], context=self._ctx, domain_id=self.domain)  # not sys.argv: those are ours
-        self.node = rclpy.create_node("launcher", namespace=NAMESPACE, context=self._ctx)
-        self.node.create_subscription(BodyState, "body/state", self._on_state, STATE_QOS)
+        self.node = rclpy.create_node(self.name, namespace=NAMESPACE, context=self._ctx)
+        if self.follow_state:
+            self.node.create_subscription(BodyState, "body/state", self._on_state, STATE_QOS)
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
@@ -205,20 +210,46 @@ class Monitor:
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
-            if status.name.startswith(f"{NAMESPACE}/plant"):
-                self.diagnostics = {kv.key: float(kv.value) for kv in status.values}
+            if not status.name.startswith(f"{NAMESPACE}/plant"):
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            if values.get("run_id", "") != self.run_id:
+                self.foreign_plants.add(values.get("run_id", ""))
+                continue
+            self.plant_heard = time.monotonic()
+            self.plant_state = values.pop("state", "")
+            values.pop("run_id", None)
+            stats = {}
+            for k, v in values.items():
+                try:
+                    stats[k] = float(v)
+                except ValueError:
+                    pass
+            self.plant_tick = int(stats.get("ticks", -1))
+            if "jitter_p99_ms" in stats:
+                self.diagnostics = stats
 
     def other_nodes(self) -> list[str]:
         return [f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()
-                if not (n == "launcher" and ns == NAMESPACE)]
+                if not (n == self.name and ns == NAMESPACE)]
 
-    def stop(self) -> None:
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop spinning and shut the context down; a shutdown that hangs in DDS (seen once
+        in a multi-host run) is left behind after `timeout` rather than hanging the launcher."""
         import rclpy
 
         self._stopping.set()
         self._thread.join(timeout=2.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self._ctx)
+
+        def shutdown():
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self._ctx)
+        th = threading.Thread(target=shutdown, daemon=True)
+        th.start()
+        th.join(timeout)
+        if th.is_alive():
+            print(f"caterpillar launch: warning: the {self.name} node's ROS context did not shut down "
+                  f"within {timeout:g} s; leaving it", file=sys.stderr)
 
     def summary(self, control_dt: float) -> dict[str, Any]:
         ticks = sorted(self.samples)
@@ -237,86 +268,161 @@ def pick_domain(seed: int | None = None) -> int:
     return rng.randint(100, MAX_DOMAIN)
 
 
-def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, respawn: bool = False,
-        nodes_per_process: int = 1, input_timeout: float = 10.0, startup_timeout: float = 60.0,
-        executor: str = "events",
-        progress: bool = False, log_dir: str | None = None, subnet: bool = False,
-        record_dt: float = 0.1, extra_remaps: list[str] | None = None,
-        record: str | None = None, hardware: str | None = None, calibration: str | None = None,
-        reconnect: float = 0.0) -> dict[str, Any]:
-    """Launch the graph, wait for the end of the run, and return the summary."""
+def _free_domain(tries: int = 6) -> int:
+    """A domain id on which nobody else is heard (tried on this host's discovery range)."""
+    chosen = pick_domain()
+    for _ in range(tries):
+        probe = Monitor(chosen, 1, 0, "", name="domain_probe", follow_state=False)
+        probe.start()
+        time.sleep(0.3)
+        busy = probe.other_nodes()
+        probe.stop()
+        if not busy:
+            break
+        chosen = pick_domain()
+    return chosen
+
+
+def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, respawn: bool = False,
+             nodes_per_process: int = 1, input_timeout: float = 10.0, startup_timeout: float = 60.0,
+             executor: str = "events", subnet: bool = False, record: bool = False, monitor: bool = True,
+             record_dt: float = 0.1, extra_remaps: list[str] | None = None, hardware: str | None = None,
+             calibration: str | None = None, reconnect: float = 0.0, discovery_server: str = "",
+             heartbeat_ms: float | None = None, discovery_timeout: float | None = None,
+             run_id: str | None = None) -> RunSpec:
+    """The run description every host of the run reads (validated before anything starts)."""
     realtime = realtime or hardware is not None  # the robot runs on the wall clock
     clock_mode = "realtime" if realtime else "lockstep"
-    extra = _check_remaps(extra_remaps or [], cfg.n_oscillators)
+    remaps = _check_remaps(extra_remaps or [], cfg.n_oscillators)
     if nodes_per_process < 1:
         raise LaunchError(f"invalid --nodes-per-process {nodes_per_process}: must be >= 1")
     n_procs = -(-cfg.n_oscillators // nodes_per_process)
-    if not subnet and n_procs > LOCALHOST_MAX_SEGMENT_PROCESSES:
+    if not subnet and not discovery_server and n_procs > LOCALHOST_MAX_SEGMENT_PROCESSES:
         nodes_per_process = -(-cfg.n_oscillators // LOCALHOST_MAX_SEGMENT_PROCESSES)
         print(f"caterpillar launch: {n_procs} segment processes exceed what localhost discovery reaches "
               f"({LOCALHOST_MAX_SEGMENT_PROCESSES}); hosting {nodes_per_process} segment nodes per process "
               f"(use --subnet for one process each)", file=sys.stderr)
-    chosen = validate_domain(domain) if domain is not None else pick_domain()
-    run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-run-"))
-    run_dir.mkdir(parents=True, exist_ok=True)
-    params_file = run_dir / "params.yaml"
-    run_id = new_run_id()
-    params = node_parameters(cfg, clock_mode, input_timeout, startup_timeout=startup_timeout, run_id=run_id)
+    run_id = run_id or new_run_id()
+    if discovery_timeout is not None and not (discovery_timeout > 0):
+        raise LaunchError(f"invalid --discovery-timeout {discovery_timeout}: must be > 0 s")
+    params = node_parameters(cfg, clock_mode, input_timeout, startup_timeout=startup_timeout, run_id=run_id,
+                             expect_state_subscribers=int(monitor), discovery_timeout=discovery_timeout)
+    plant = params[f"{NAMESPACE}/plant"]["ros__parameters"]
     if record:
-        params[f"{NAMESPACE}/plant"]["ros__parameters"]["expect_observers"] = 1
+        plant["expect_observers"] = 1
     if hardware is not None:
         if cfg.segments != 5:
             raise LaunchError(f"--hardware drives the 4-segment robot: use a robot config (segments = 5), "
                               f"not segments = {cfg.segments}")
-        params[f"{NAMESPACE}/plant"]["ros__parameters"].update(
-            {"backend": "serial", "port": str(hardware), "calibration": str(calibration or ""),
-             "reconnect_timeout": float(reconnect)})
+        plant.update({"backend": "serial", "port": str(hardware), "calibration": str(calibration or ""),
+                      "reconnect_timeout": float(reconnect)})
+        for k in range(cfg.n_oscillators):  # the segments hold on while the bridge reconnects
+            seg = params[f"{NAMESPACE}/{segment_name(k)}"]["ros__parameters"]
+            seg["input_timeout"] = max(input_timeout, float(reconnect) + 2.0)
     elif reconnect:
         raise LaunchError("--reconnect is for --hardware: a simulated body has no link to lose")
-    params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+    spec = RunSpec(run_id=run_id, domain=validate_domain(domain) if domain is not None else -1,
+                   segments=cfg.segments, clock_mode=clock_mode, control_dt=cfg.control_dt,
+                   duration=cfg.duration, parameters=params,
+                   discovery=Discovery("SUBNET" if (subnet or discovery_server) else "LOCALHOST", discovery_server),
+                   config=cfg.name, nodes_per_process=nodes_per_process, executor=executor,
+                   input_timeout=input_timeout, startup_timeout=startup_timeout, respawn=respawn,
+                   discovery_timeout=params[f"{NAMESPACE}/plant"]["ros__parameters"]["discovery_timeout"],
+                   monitor=monitor, recorder=bool(record), record_dt=record_dt, remaps=remaps,
+                   # runs that leave this host get the profile for lossy links (net/dds.py)
+                   heartbeat_ms=heartbeat_ms if heartbeat_ms is not None else (20.0 if subnet or discovery_server else 0.0))
+    plant["expect_nodes"] = spec.node_names()
+    return spec
 
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(chosen)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET" if subnet else "LOCALHOST"
-    env.setdefault("ROS_LOG_DIR", str(run_dir))
-    env["PYTHONUNBUFFERED"] = "1"
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]  # the monitor too
 
-    every = max(1, round(record_dt / cfg.control_dt))
-    monitor = Monitor(chosen, every, cfg.segments, run_id)
-    monitor.start()
-    if domain is None:  # an isolated domain: nobody else there
-        time.sleep(0.3)
-        for _ in range(5):
-            if not monitor.other_nodes():
-                break
-            monitor.stop()
-            chosen = pick_domain()
-            env["ROS_DOMAIN_ID"] = str(chosen)
-            monitor = Monitor(chosen, every, cfg.segments, run_id)
-            monitor.start()
-            time.sleep(0.3)
+def run(cfg: ModelConfig, *, domain: int | None = None, progress: bool = False, log_dir: str | None = None,
+        record: str | None = None, **options) -> dict[str, Any]:
+    """Launch the whole graph on this host, wait for the end of the run, and return the summary."""
+    spec = describe(cfg, domain=domain, record=record is not None, **options)
+    if spec.domain < 0:  # no --domain: an isolated one, where nobody else is heard
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = spec.discovery.range
+        spec.domain = _free_domain()
+    return run_parts(spec, all_parts(spec, record), log_dir=log_dir, progress=progress)
 
+
+def _part_children(spec: RunSpec, parts: list[Part], run_dir: Path, params_file: Path) -> list[Child]:
     ros = ["--ros-args", "-r", f"__ns:={NAMESPACE}", "--params-file", str(params_file)]
     py = sys.executable
-    plant_remaps = [arg for rule in extra.get("plant", []) for arg in ("-r", rule)]
-    children = [Child("plant", [py, "-m", "plant_sim.node", "--executor", executor] + ros + plant_remaps,
-                      run_dir / "plant.log")]
-    if record:
-        children.append(Child("recorder", [py, "-m", "caterpillar_bringup.recorder", str(record), "--ros-args",
-                                           "-r", f"__ns:={NAMESPACE}", "-p", f"use_sim_time:={str(not realtime).lower()}"],
-                              run_dir / "recorder.log"))
-    K = cfg.n_oscillators
-    for start in range(0, K, nodes_per_process):
-        group = list(range(start, min(K, start + nodes_per_process)))
-        remaps = []
-        for k in group:
-            for rule in extra.get(segment_name(k), []) + segment_remaps(k, K):  # the first match wins
-                remaps += ["-r", rule]
-        name = segment_name(group[0]) if len(group) == 1 else f"segments {group[0]}-{group[-1]}"
-        children.append(Child(name, [py, "-m", "segment_controller.node", "--executor", executor,
-                                     "--index", ",".join(map(str, group))] + ros + remaps,
-                              run_dir / f"{name.replace(' ', '_')}.log", indices=tuple(group)))
+    extra = spec.remaps
+    children: list[Child] = []
+    for part in parts:
+        if part.kind == "plant":
+            plant_remaps = [arg for rule in extra.get("plant", []) for arg in ("-r", rule)]
+            children.insert(0, Child("plant", [py, "-m", "plant_sim.node", "--executor", spec.executor] + ros
+                                     + plant_remaps, run_dir / "plant.log"))
+        elif part.kind == "recorder":
+            children.append(Child("recorder", [py, "-m", "caterpillar_bringup.recorder", str(part.path),
+                                               "--ros-args", "-r", f"__ns:={NAMESPACE}",
+                                               "-p", f"use_sim_time:={str(not spec.realtime).lower()}"],
+                                  run_dir / "recorder.log"))
+        elif part.kind == "discovery-server":
+            host, _, port = spec.discovery.server.rpartition(":")
+            if not host:
+                raise LaunchError("--part discovery-server needs the run's discovery.server HOST:PORT "
+                                  "(caterpillar launch --discovery-server HOST:PORT)")
+            children.append(Child("discovery-server", discovery_server_command(host, int(port)),
+                                  run_dir / "discovery_server.log"))
+        elif part.kind == "segments":
+            K = spec.n_oscillators
+            for start in range(part.first, part.last + 1, spec.nodes_per_process):
+                group = list(range(start, min(part.last + 1, start + spec.nodes_per_process)))
+                remaps = []
+                for k in group:
+                    for rule in extra.get(segment_name(k), []) + segment_remaps(k, K):  # the first match wins
+                        remaps += ["-r", rule]
+                name = segment_name(group[0]) if len(group) == 1 else f"segments {group[0]}-{group[-1]}"
+                children.append(Child(name, [py, "-m", "segment_controller.node", "--executor", spec.executor,
+                                             "--index", ",".join(map(str, group))] + ros + remaps,
+                                      run_dir / f"{name.replace(' ', '_')}.log", indices=tuple(group)))
+    return children
+
+
+def discovery_server_command(host: str, port: int) -> list[str]:
+    exe = Path(sys.executable).with_name("fast-discovery-server")
+    if not exe.exists():
+        raise LaunchError(f"{exe} not found: the Fast DDS Discovery Server comes with the ROS 2 wheels "
+                          f"(make setup)")
+    return [str(exe), "-i", "0", "-l", host, "-p", str(port)]
+
+
+def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None,
+              progress: bool = False) -> dict[str, Any]:
+    """Start this host's share of a run, supervise it until the run ends, and return the
+    summary (with the monitor part) or what this host did."""
+    kinds = {p.kind for p in parts}
+    if not parts:
+        raise LaunchError("no part to run")
+    run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-run-"))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    params_file = run_dir / "params.yaml"
+    params_file.write_text(yaml.safe_dump(spec.parameters, sort_keys=False))
+    if not (run_dir / "run.yaml").exists():
+        spec.write(run_dir / "run.yaml")
+
+    env = dict(os.environ)
+    env.update(spec.discovery.environment(super_client=True))
+    env["ROS_DOMAIN_ID"] = str(spec.domain)
+    env.setdefault("ROS_LOG_DIR", str(run_dir))
+    env["PYTHONUNBUFFERED"] = "1"
+    if spec.heartbeat_ms > 0 and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:  # a user's own profile wins
+        from .net.dds import write_profile
+
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(write_profile(run_dir, spec.heartbeat_ms))
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTRTPS_DEFAULT_PROFILES_FILE"]
+    os.environ.update(spec.discovery.environment(super_client=True))  # the monitor too
+
+    has_plant, has_monitor = "plant" in kinds, "monitor" in kinds
+    every = max(1, round(spec.record_dt / spec.control_dt))
+    name = "monitor" if has_monitor else "launcher_" + "_".join(p.slug for p in parts)[:60]
+    monitor = Monitor(spec.domain, every, spec.segments, spec.run_id, name=name,
+                      follow_state=has_monitor or spec.respawn)
+    children = _part_children(spec, parts, run_dir, params_file)
+    where = f" on {os.environ.get('CATERPILLAR_HOST') or socket.gethostname()}" if not has_plant else ""
 
     main_thread = threading.current_thread() is threading.main_thread()
     old_handler = signal.getsignal(signal.SIGTERM) if main_thread else None
@@ -324,52 +430,68 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     bar = None
     try:
+        monitor.start()
         t_launch = time.monotonic()
         for ch in children:
             ch.start(env)
-        if progress:
+        if progress and has_monitor:
             from tqdm import tqdm
 
-            bar = tqdm(total=round(cfg.duration / cfg.control_dt), unit="tick", desc="launch", leave=False)
+            bar = tqdm(total=spec.n_ticks, unit="tick", desc="launch", leave=False)
         t_wall0 = None
         while True:
-            plant = children[0].proc
-            code = plant.poll()
-            if code is not None:
-                if code != 0:
-                    raise LaunchError(_root_cause(children))
+            if has_plant:
+                code = children[0].proc.poll()
+                if code is not None:
+                    if code != 0:
+                        raise LaunchError(_root_cause(children))
+                    break
+            elif monitor.plant_state == "complete":
                 break
-            for ch in children[1:]:
+            else:
+                _check_plant_alive(monitor, spec, t_launch)
+            for ch in children:
+                if ch.name == "plant":
+                    continue
                 c = ch.proc.poll()
                 if c is None:
                     continue
-                if respawn and ch.indices and ch.restarts < 5 and c != 2 and monitor.last is not None:
+                if spec.respawn and ch.indices and ch.restarts < 5 and c != 2 and monitor.last is not None:
                     ch.restarts += 1
-                    print(f"caterpillar launch: {ch.name} exited with status {c}; respawning", file=sys.stderr)
+                    print(f"caterpillar launch: {ch.name}{where} exited with status {c}; respawning", file=sys.stderr)
                     ch.start(env, extra=_resume_args(ch, monitor.last, run_dir))
                     continue
-                raise LaunchError(_root_cause(children))
+                raise LaunchError(_root_cause(children) + where)
             if bar is not None and monitor.last_tick >= 0:
                 if t_wall0 is None:
                     t_wall0 = time.monotonic()
                 bar.n = monitor.last_tick
-                sim_t = monitor.last_tick * cfg.control_dt
+                sim_t = monitor.last_tick * spec.control_dt
                 wall = max(1e-9, time.monotonic() - t_wall0)
                 bar.set_postfix_str(f"t={sim_t:.1f}s rtf={sim_t / wall:.1f}", refresh=True)
             time.sleep(0.05)
+        report: dict[str, Any] = {"run_id": spec.run_id, "domain_id": spec.domain, "log_dir": str(run_dir),
+                                  "parts": [str(p) for p in parts]}
+        if not has_monitor:
+            report["state"] = "complete"
+            return report
         # the plant finished: wait for its last state to arrive here
         # (real time: the plant stops on the wall clock, so the tick count is what it managed)
-        n_ticks = round(cfg.duration / cfg.control_dt) if not realtime else max(monitor.last_tick, 1)
         deadline = time.monotonic() + 5.0
+        n_ticks = spec.n_ticks
+        if spec.realtime:
+            while monitor.plant_state != "complete" and time.monotonic() < deadline:
+                time.sleep(0.02)
+            n_ticks = max(monitor.last_tick, 1)
         while monitor.last_tick < n_ticks and time.monotonic() < deadline:
             time.sleep(0.02)
         if monitor.last_tick < n_ticks or monitor.last is None:
             raise LaunchError(f"the monitor saw tick {monitor.last_tick} of {n_ticks}: the last body state was lost")
-        summary = monitor.summary(cfg.control_dt)
+        summary = monitor.summary(spec.control_dt)
         if monitor.foreign:
-            print(f"caterpillar launch: warning: {monitor.foreign} body states of another graph on domain {chosen} "
-                  f"were ignored", file=sys.stderr)
-        if realtime:
+            print(f"caterpillar launch: warning: {monitor.foreign} body states of another run on domain "
+                  f"{spec.domain} were ignored", file=sys.stderr)
+        if spec.realtime:
             deadline = time.monotonic() + 2.0
             while monitor.diagnostics is None and time.monotonic() < deadline:
                 time.sleep(0.05)
@@ -377,13 +499,12 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         span = monitor.last_wall - monitor.first_wall
         summary["timing"] = {"startup_s": monitor.first_wall - t_launch, "run_wall_s": span,
                              "ticks_per_s": n_ticks / span if span > 0 else float("nan"),
-                             "real_time_factor": cfg.duration / span if span > 0 else float("nan")}
-        if record:
-            summary["recording"] = str(record)
-        summary["domain_id"] = chosen
-        summary["run_id"] = run_id
-        summary["log_dir"] = str(run_dir)
-        return summary
+                             "real_time_factor": spec.duration * (n_ticks / max(spec.n_ticks, 1)) / span
+                             if span > 0 else float("nan")}
+        recorders = [p for p in parts if p.kind == "recorder"]
+        if recorders:
+            summary["recording"] = str(recorders[0].path)
+        return {**summary, **report}
     finally:
         if bar is not None:
             bar.close()
@@ -391,6 +512,23 @@ def run(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, 
         monitor.stop()
         if main_thread:
             signal.signal(signal.SIGTERM, old_handler)
+
+
+def _check_plant_alive(monitor: "Monitor", spec: RunSpec, t_launch: float) -> None:
+    """Hosts without the plant follow it by its once-a-second status; silence ends the run here."""
+    now = time.monotonic()
+    plant = f"{NAMESPACE}/plant"
+    if monitor.plant_heard is None:
+        if now - t_launch > spec.discovery_timeout:
+            others = ", ".join(repr(r) for r in sorted(monitor.foreign_plants))
+            hint = (f"; heard the plant of run {others} instead: an old or another run file?" if others
+                    else f" (is its host up, on domain {spec.domain}?)")
+            raise LaunchError(f"never heard the plant {plant} of run {spec.run_id!r} within "
+                              f"{spec.discovery_timeout:g} s" + hint)
+    elif now - monitor.plant_heard > spec.input_timeout:
+        raise LaunchError(f"lost the plant {plant}: no word from it for {now - monitor.plant_heard:.1f} s "
+                          f"(input timeout {spec.input_timeout:g} s; its host is down or cut off) "
+                          f"at tick {monitor.plant_tick}")
 
 
 def _resume_args(ch: Child, last_state, run_dir: Path) -> list[str]:

@@ -67,6 +67,7 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=R
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE = 3, 4, 5
+STALE_TICKS = 5  # real time: an input older than this many control periods counts the tick as lost
 
 
 
@@ -104,6 +105,8 @@ class PlantNode(Node):
         self.declare_parameter("calibration", "")  # YAML file (caterpillar calibrate); empty: defaults
         self.declare_parameter("reconnect_timeout", 0.0)  # serial: s to wait for a lost board (0: fail at once)
         self.declare_parameter("run_id", "")  # messages of another run (same domain) are dropped
+        # the other nodes of the run (fully qualified names), wherever they run; default: the segments
+        self.declare_parameter("expect_nodes", [""])
 
         g = self._get
         n = int(g("segments"))
@@ -142,6 +145,8 @@ class PlantNode(Node):
         self.clock_every = max(1, int(g("clock_every")))
         self.expect_state_subs = int(g("expect_state_subscribers"))
         self.observers = int(g("expect_observers"))
+        ns = self.get_namespace().rstrip("/")
+        self.expect_nodes = [n for n in g("expect_nodes") if n] or [f"{ns}/segment_{k}" for k in range(self.K)]
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.shear_pubs = [self.create_publisher(SegmentShear, f"segment_{k}/shear", EXCHANGE_QOS)
@@ -162,27 +167,46 @@ class PlantNode(Node):
         self.ready = False
         self.phases: dict[int, dict[int, tuple[float, float]]] = {}
         self.latest: dict[int, tuple[float, float]] = {}
+        self.latest_at: dict[int, float] = {}  # when each segment's latest phase arrived (monotonic)
+        self.heard: set[int] = set()  # segments a phase of this run came from
         self.rejected = 0
         self.foreign: dict[str, int] = {}  # messages of another run, by its run id
         self.t_start = time.monotonic()
         self.last_progress = time.monotonic()
         # jitter percentiles over the last 10,000 ticks; the maximum over the run
         self.rt = {"late": 0, "missed": 0, "jitter": collections.deque(maxlen=10_000), "max": 0.0,
-                   "t0": None, "prev": None, "link_down_ticks": 0}
+                   "t0": None, "prev": None, "link_down_ticks": 0, "stale_input_ticks": 0}
         self.link_down = False
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._watch, clock=steady)
+        # once a second in both modes: the run's state (other hosts' launchers follow the plant by it)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         if self.mode == "realtime":
             self.create_timer(self.dt, self._realtime_tick, clock=steady)
-            self.create_timer(1.0, self._publish_diagnostics, clock=steady)
 
     def _get(self, name):
         return self.get_parameter(name).value
 
     # ------------------------------------------------------------------ graph
+    def unseen_nodes(self) -> list[str]:
+        """The run's nodes not (yet) on the graph, wherever they run."""
+        seen = {f"{ns.rstrip('/')}/{n}" for n, ns in self.get_node_names_and_namespaces()}
+        return [n for n in self.expect_nodes if n not in seen]
+
     def missing_peers(self) -> list[str]:
         obs = self.observers
-        missing = [p.topic_name + f" (fewer than {1 + obs} subscribers)" for p in self.shear_pubs
+        unseen = self.unseen_nodes()
+        missing = [f"never saw node{'s' if len(unseen) > 1 else ''} {', '.join(unseen)}"] if unseen else []
+        unheard = [self.phase_subs[k].topic_name for k in range(self.K)
+                   if k not in self.heard and self.phase_subs[k].topic_name.rsplit("/", 1)[0] not in unseen]
+        if unheard:
+            line = f"no phase of run {self.run_id!r} on {', '.join(unheard)}"
+            if self.foreign:
+                line += (" (refused the messages of run" + ("s " if len(self.foreign) > 1 else " ")
+                         + ", ".join(repr(r) for r in sorted(self.foreign))
+                         + ": a node started from another or an old run file?)")
+            missing.append(line)
+        missing += [p.topic_name + f" (fewer than {1 + obs} subscribers)" for p in self.shear_pubs
                    if p.get_subscription_count() < 1 + obs]
         missing += [s.topic_name + " (no publisher)" for s in self.phase_subs if s.get_publisher_count() < 1]
         for k, s in enumerate(self.phase_subs):  # the plant, the neighbours, the observers
@@ -234,6 +258,8 @@ class PlantNode(Node):
                 f"{self.phase_subs[k].topic_name} for tick {msg.tick}", throttle_duration_sec=1.0)
             return
         self.latest[k] = (msg.theta, msg.resting_length)
+        self.latest_at[k] = time.monotonic()
+        self.heard.add(k)
         if self.mode == "lockstep" and msg.tick >= self.tick:
             self.phases.setdefault(msg.tick, {})[k] = (msg.theta, msg.resting_length)
             if self.ready:
@@ -306,6 +332,9 @@ class PlantNode(Node):
             if interval > 1.5 * self.dt:
                 rt["late"] += 1
         rt["prev"] = now
+        # a tick on a phase older than STALE_TICKS periods is a tick the network lost (a cut link, a dead node)
+        if min(self.latest_at.values()) < now - STALE_TICKS * self.dt:
+            rt["stale_input_ticks"] += 1
         theta = np.array([self.latest[k][0] for k in range(self.K)])
         L = np.array([self.latest[k][1] for k in range(self.K)])
         t = self.tick * self.dt
@@ -337,7 +366,6 @@ class PlantNode(Node):
         self.tick += 1
         # real time: `duration` is wall-clock seconds; ticks the loop could not keep up with are missed
         if self.duration and now - rt["t0"] >= self.duration:
-            self._publish_diagnostics()
             self.complete = True
 
     def realtime_stats(self) -> dict:
@@ -346,19 +374,31 @@ class PlantNode(Node):
         if link:  # a link to hardware: also the ticks it was down
             link["link_down_ticks"] = self.rt["link_down_ticks"]
         return {**link, "ticks": self.tick, "late": self.rt["late"], "missed": self.rt["missed"],
+                "stale_input_ticks": self.rt["stale_input_ticks"],
                 "jitter_p50_ms": float(np.percentile(j, 50) * 1e3), "jitter_p99_ms": float(np.percentile(j, 99) * 1e3),
                 "jitter_max_ms": float(self.rt["max"] * 1e3)}
 
     def _publish_diagnostics(self) -> None:
-        stats = self.realtime_stats()
-        level = DiagnosticStatus.OK if stats["missed"] == 0 else DiagnosticStatus.WARN
-        message = f"{stats['missed']} missed, {stats['late']} late of {stats['ticks']} ticks"
+        """The run's state once a second and at the end: run id, tick, state, and in real time
+        the control loop's late and missed ticks and jitter."""
+        state = "complete" if self.complete else ("running" if self.ready else "waiting")
+        stats = {"run_id": self.run_id, "state": state}
+        if self.mode == "realtime":
+            stats.update(self.realtime_stats())
+            level = DiagnosticStatus.OK if stats["missed"] == 0 else DiagnosticStatus.WARN
+            message = f"{stats['missed']} missed, {stats['late']} late of {stats['ticks']} ticks"
+        else:
+            stats["ticks"] = self.tick
+            level, message = DiagnosticStatus.OK, f"lockstep, tick {self.tick}"
+        if self.foreign:
+            stats["foreign"] = sum(self.foreign.values())
+        message = f"{state}; {message}"
         if self.link_down:
             level, message = DiagnosticStatus.ERROR, f"link down, reconnecting; {message}"
         status = DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name()}: control loop",
                                   message=message,
                                   hardware_id=self.backend.hardware_id,
-                                  values=[KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
+                                  values=[KeyValue(key=k, value=repr(v) if isinstance(v, float) else str(v))
                                           for k, v in stats.items()])
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -411,8 +451,11 @@ class PlantNode(Node):
         super().destroy_node()
 
     def flush(self, timeout: float = 2.0) -> None:
-        """Wait until the last messages are acknowledged by reliable subscribers."""
+        """Say the run is complete and wait until the last messages are acknowledged by
+        reliable subscribers."""
+        self._publish_diagnostics()
         self.state_pub.wait_for_all_acked(Duration(seconds=timeout))
+        self.diag_pub.wait_for_all_acked(Duration(seconds=timeout))
 
 
 STOP = threading.Event()  # set by SIGINT / SIGTERM: the spin loop ends between callbacks

@@ -117,12 +117,11 @@ class SegmentNode(Node):
                 SegmentPhase, "front/phase", lambda m: self._on_phase(m, "front"), EXCHANGE_QOS)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.last_progress = time.monotonic()
+        self.last_progress = self.last_shear = time.monotonic()
         if self.tick:
             self.get_logger().info(f"resumed at tick {self.tick}")
-        if self.mode == "lockstep":
-            self.create_timer(min(0.5, self.timeout / 4), self._check_timeout, clock=steady)
-        else:
+        self.create_timer(min(0.5, self.timeout / 4), self._check_timeout, clock=steady)
+        if self.mode == "realtime":
             self.create_timer(self.dt, self._realtime_tick, clock=steady)
         self._publish()
 
@@ -174,6 +173,7 @@ class SegmentNode(Node):
         if not self._finite(msg.shear, self.subs["shear"].topic_name, msg.tick):
             return
         self.latest["shear"] = msg.shear
+        self.last_shear = time.monotonic()
         if not self.running:
             self.running = True
             self.last_progress = time.monotonic()
@@ -220,6 +220,14 @@ class SegmentNode(Node):
         return missing
 
     def _check_timeout(self) -> None:
+        if self.mode == "realtime":  # the latest inputs are used; only the plant going silent stops a node
+            waited = time.monotonic() - self.last_shear
+            limit = self.timeout if self.running else self.discovery_timeout
+            if waited > limit:
+                raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {self.subs['shear'].topic_name} "
+                                   f"for {waited:.1f} s (limit {limit:g} s): the plant is gone or cut off"
+                                   + self._foreign_hint())
+            return
         waited = time.monotonic() - self.last_progress
         # Until a node is a few ticks in, the graph may still be discovering itself
         # (tens of processes on two cores take seconds): allow startup_timeout.
@@ -232,7 +240,13 @@ class SegmentNode(Node):
         if waited > limit:
             missing = ", ".join(self.missing_inputs())
             raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
-                               f"within {limit:g} s")
+                               f"within {limit:g} s" + self._foreign_hint())
+
+    def _foreign_hint(self) -> str:
+        if not self.foreign:
+            return ""
+        runs = ", ".join(repr(r) for r in sorted(self.foreign))
+        return f"; it heard (and dropped) messages of run {runs}, this node is of run {self.run_id!r} (an old or another run file?)"
 
     def _publish(self) -> None:
         msg = SegmentPhase()

@@ -1,0 +1,386 @@
+"""Runs across hosts: the run file and its parts, and simulated hosts with faults.
+
+The parts tests run on this host (several `caterpillar launch --part` processes, one
+run file). The simulated-host tests make network namespaces joined by veth links
+(root, iproute2, iptables for loss) and inject loss, cut links and kill nodes there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from caterpillar_bringup import config, launch, reference
+from caterpillar_bringup.bag import reader
+from caterpillar_bringup.net import hosts as nethosts
+from caterpillar_bringup.net import sysdeps
+from caterpillar_bringup.runfile import Part, RunFileError, RunSpec, parse_part, split_segments
+
+EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+
+
+# ---------------------------------------------------------------------- pure
+def test_parts_parse_and_bad_parts_name_themselves():
+    assert parse_part("plant") == Part("plant")
+    assert parse_part("segments=2-5", 11) == Part("segments", 2, 5)
+    assert parse_part("segments=4") == Part("segments", 4, 4)
+    assert parse_part("recorder=/tmp/x.mcap") == Part("recorder", path="/tmp/x.mcap")
+    for bad in ("segments=5-2", "segments=0-11", "segment=1", "recorder", "plant=1", "monitor=x"):
+        with pytest.raises(RunFileError, match=re.escape(bad)):
+            parse_part(bad, 11)
+
+
+def test_segments_split_evenly_and_cover_every_index_once():
+    for k, h in ((11, 2), (11, 3), (47, 5), (3, 7)):
+        ranges = split_segments(k, h)
+        covered = [i for a, b in ranges for i in range(a, b + 1)]
+        assert covered == list(range(k))
+        sizes = [b - a + 1 for a, b in ranges]
+        assert max(sizes) - min(sizes) <= 1 and len(ranges) == min(k, h)
+
+
+def test_a_run_file_round_trips_and_bad_files_are_one_clear_error(tmp_path):
+    cfg = config.load("model_iii", {"segments": 6, "duration": 2.0})
+    spec = launch.describe(cfg, domain=17, subnet=True, record=True)
+    path = spec.write(tmp_path / "run.yaml")
+    back = RunSpec.load(path)
+    assert back == spec and back.run_id == spec.run_id and back.discovery.range == "SUBNET"
+    assert back.parameters["/caterpillar/plant"]["ros__parameters"]["expect_nodes"] == [
+        *(f"/caterpillar/segment_{k}" for k in range(5)), "/caterpillar/monitor", "/caterpillar/recorder"]
+    for k in range(5):  # every node of the run carries its id
+        assert back.parameters[f"/caterpillar/segment_{k}"]["ros__parameters"]["run_id"] == spec.run_id
+    (tmp_path / "bad.yaml").write_text("caterpillar_run: 1\nrun_id: x\n")
+    (tmp_path / "other.yaml").write_text("a: 1\n")
+    text = path.read_text().replace(f"domain: {spec.domain}", "domain: 400")
+    (tmp_path / "domain.yaml").write_text(text)
+    for name, needle in (("bad.yaml", "bad.yaml"), ("other.yaml", "not a caterpillar run file"),
+                         ("domain.yaml", "invalid domain 400"), ("missing.yaml", "cannot read run file")):
+        with pytest.raises(RunFileError, match=needle):
+            RunSpec.load(tmp_path / name)
+    out = subprocess.run([EXE, "launch", "--run-file", str(path), "--segments", "9"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2 and "already describes the run: drop --segments" in out.stderr, out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------------- parts on one host
+def _start(*args, log: Path) -> subprocess.Popen:
+    return subprocess.Popen([EXE, "launch", *args], stdout=subprocess.PIPE, stderr=open(log, "wb"), text=True)
+
+
+def _wait_for(path: Path, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.05)
+
+
+def _reap(*procs: subprocess.Popen) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+@pytest.mark.ros
+def test_a_run_split_into_parts_equals_the_reference(ros_domain, tmp_path):
+    run = tmp_path / "run.yaml"
+    model = ["--config", "model_ii", "--segments", "12", "--duration", "3", "--seed", "3",
+             "--domain", str(ros_domain)]
+    # the first host describes the run and starts the plant and the monitor; two others take the file
+    first = _start(*model, "--run-file", str(run), "--part", "plant", "--part", "monitor", "--json",
+                   "--log-dir", str(tmp_path / "a"), log=tmp_path / "a.log")
+    try:
+        _wait_for(run)
+        others = [_start("--run-file", str(run), "--part", part, "--log-dir", str(tmp_path / name), "--json",
+                         log=tmp_path / f"{name}.log")
+                  for part, name in (("segments=0-4", "b"), ("segments=5-10", "c"))]
+        out, _ = first.communicate(timeout=180)
+        assert first.returncode == 0, (tmp_path / "a.log").read_text()
+        for p, name in zip(others, "bc"):
+            p.wait(timeout=30)
+            assert p.returncode == 0, (tmp_path / f"{name}.log").read_text()
+            assert json.loads(p.stdout.read())["state"] == "complete"
+    finally:
+        _reap(first, *others)
+    graph = json.loads(out)
+    ref = reference.simulate(config.load("model_ii", {"segments": 12, "duration": 3.0, "seed": 3}))
+    np.testing.assert_allclose(graph["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(graph["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+    assert graph["run_id"] == RunSpec.load(run).run_id
+
+
+@pytest.mark.ros
+def test_a_node_of_another_run_is_never_integrated_and_fails_naming_the_run(ros_domain, tmp_path):
+    """A segment started from an old run file, on the same domain, next to a whole run."""
+    old = tmp_path / "old.yaml"
+    common = ["--config", "model_iii", "--segments", "6", "--domain", str(ros_domain)]
+    stray = _start(*common, "--duration", "30", "--run-file", str(old), "--part", "segments=2",
+                   "--discovery-timeout", "12", "--log-dir", str(tmp_path / "old"), log=tmp_path / "old.log")
+    try:
+        _wait_for(old)
+        out = subprocess.run([EXE, "launch", *common, "--duration", "4", "--json", "--log-dir", str(tmp_path / "run")],
+                             capture_output=True, text=True, timeout=180)
+        assert out.returncode == 0, out.stderr
+        stray.wait(timeout=60)
+    finally:
+        _reap(stray)
+    graph = json.loads(out.stdout)
+    ref = reference.simulate(config.load("model_iii", {"segments": 6, "duration": 4.0}))
+    np.testing.assert_allclose(graph["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+    old_id = RunSpec.load(old).run_id
+    assert f"refused a phase of run '{old_id}'" in (tmp_path / "run" / "plant.log").read_text()
+    err = (tmp_path / "old.log").read_text()
+    assert stray.returncode != 0
+    assert f"never heard the plant /caterpillar/plant of run '{old_id}'" in err, err
+    assert f"heard the plant of run '{graph['run_id']}' instead" in err, err
+
+
+@pytest.mark.ros
+def test_the_plant_names_the_nodes_it_never_saw(ros_domain, tmp_path):
+    run = tmp_path / "run.yaml"
+    out = subprocess.run([EXE, "launch", "--config", "model_ii", "--segments", "6", "--duration", "2",
+                          "--domain", str(ros_domain), "--run-file", str(run), "--part", "plant", "--part", "monitor",
+                          "--part", "segments=0-2", "--discovery-timeout", "6", "--log-dir", str(tmp_path / "a")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    line = out.stderr.strip().splitlines()[-1]
+    assert "never saw nodes /caterpillar/segment_3, /caterpillar/segment_4" in line, out.stderr
+    assert "after 6 s" in line and "segment_2," not in line.split("never saw")[1]
+
+
+# ---------------------------------------------------------------------- simulated hosts
+def _hosts_skip(loss: bool = False) -> str | None:
+    if os.geteuid() != 0:
+        return "simulated hosts need root (network namespaces): CI runs as root"
+    gone = sysdeps.missing(["ip"] + (["iptables"] if loss else []))
+    return f"simulated hosts need {', '.join(gone)}" if gone else None
+
+
+def needs_hosts(loss: bool = False):
+    reason = _hosts_skip(loss)
+    return pytest.mark.skipif(reason is not None, reason=reason or "")
+
+
+def _our_namespaces() -> list[str]:
+    return [ns for ns in nethosts.namespaces() if ns.startswith(f"cat{os.getpid()}_")]
+
+
+@pytest.fixture
+def leaves_nothing(tmp_path):
+    yield
+    assert _our_namespaces() == [], "namespaces left behind"
+    time.sleep(0.5)
+    left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
+    assert left == [], f"processes left behind: {left}"
+
+
+def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: float, hosts: int, *,
+                 loss: float = 0.0, layout=None, faults=None, record: str | None = None, seed: int = 0,
+                 sets: dict | None = None, **describe):
+    """One run on simulated hosts through the same code as `launch --hosts`, with a hook
+    for faults: `faults(net, procs)` runs in a thread once every host is started."""
+    cfg = config.load(model, {"segments": n, "duration": duration, "seed": seed, **(sets or {})})
+    spec = launch.describe(cfg, domain=domain, subnet=True, record=record is not None, **describe)
+    with nethosts.SimulatedHosts(hosts, loss) as net:
+        layout = layout(spec) if layout else nethosts.place(spec, hosts, record)
+        run_file = spec.write(tmp_path / "run.yaml")
+        threads = []
+
+        def started(procs):
+            if faults is not None:
+                th = threading.Thread(target=faults, args=(net, procs), daemon=True)
+                th.start()
+                threads.append(th)
+        try:
+            return cfg, nethosts.run_parts_on(net, spec, layout, run_file, tmp_path, LaunchError=launch.LaunchError,
+                                              on_started=started)
+        finally:
+            for th in threads:
+                th.join(timeout=30)
+
+
+def _wait_running(tmp_path: Path, host: int = 0, timeout: float = 120.0) -> None:
+    log = tmp_path / f"host{host}" / "plant.log"
+    deadline = time.monotonic() + timeout
+    while not (log.exists() and "graph complete" in log.read_text(errors="replace")):
+        assert time.monotonic() < deadline, "the plant never started"
+        time.sleep(0.05)
+
+
+@pytest.mark.ros
+@needs_hosts(loss=True)
+@pytest.mark.parametrize("model,loss", [("model_ii", 0.0), ("model_iii", 0.0), ("model_ii", 0.1), ("model_iii", 0.1)])
+def test_lockstep_across_three_hosts_equals_the_reference(model, loss, ros_domain, tmp_path, leaves_nothing):
+    cfg, s = run_on_hosts(tmp_path, ros_domain, model, 12, 3.0, 3, loss=loss, seed=3)
+    ref = reference.simulate(cfg)
+    np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(s["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+    assert [h["parts"] for h in s["hosts"]] == [["plant"], ["segments=0-5"], ["segments=6-10", "monitor"]]
+
+
+@pytest.mark.ros
+@needs_hosts()
+def test_the_cli_runs_on_simulated_hosts_and_refuses_bad_values(ros_domain, tmp_path, leaves_nothing):
+    out = subprocess.run([EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", "2",
+                          "--hosts", "2", "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--json"],
+                         capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    ref = reference.simulate(config.load("model_ii", {"segments": 5, "duration": 2.0}))
+    np.testing.assert_allclose(s["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+    assert s["hosts"][1]["address"] == "10.77.0.2"
+    for args, needle in ((["--hosts", "2", "--loss", "1.0"], "invalid --loss 1.0"),
+                         (["--hosts", "0"], "invalid --hosts 0"), (["--loss", "0.1"], "--loss needs --hosts")):
+        bad = subprocess.run([EXE, "launch", "--duration", "1", "--domain", str(ros_domain), *args],
+                             capture_output=True, text=True, timeout=60)
+        assert bad.returncode == 2 and needle in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+@pytest.mark.ros
+@needs_hosts()
+def test_realtime_across_three_hosts_moves_forward_rear_leading(ros_domain, tmp_path, leaves_nothing):
+    _, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 20.0, 3, realtime=True,
+                        sets={"feedback": "rescaled"})
+    assert s["distance_cm"] > 0.3
+    assert s["phase_lag_rad"] > 1.0 and np.mean(s["pair_lags_rad"]) > 0
+
+
+def _kill_segment(index: int, run_dir: Path) -> int:
+    """SIGKILL the process hosting segment `index` of the run in `run_dir`."""
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        text = [c.decode(errors="replace") for c in cmd]
+        if "segment_controller.node" in text and str(index) in text and any(str(run_dir) in c for c in text):
+            os.kill(int(pid), signal.SIGKILL)
+            return int(pid)
+    raise AssertionError(f"no process hosts segment {index}")
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@needs_hosts()
+def test_a_killed_segment_respawns_and_the_body_reentrains(ros_domain, tmp_path, leaves_nothing):
+    def faults(net, procs):
+        _wait_running(tmp_path)
+        time.sleep(8.0)
+        _kill_segment(5, tmp_path)
+
+    _, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 30.0, 3, realtime=True, respawn=True,
+                        sets={"feedback": "rescaled"}, faults=faults)
+    log = (tmp_path / "host1.log").read_text()
+    assert "segment_5 on host 1 (10.77.0.2) exited with status -9; respawning" in log, log
+    assert "resumed at tick" in (tmp_path / "host1" / "segment_5.log").read_text()
+    # re-entrained: the last quarter is the converged anterograde wave again
+    assert s["distance_cm"] > 0.3 and s["phase_lag_rad"] > 1.0 and np.mean(s["pair_lags_rad"]) > 0
+
+
+@pytest.mark.ros
+@needs_hosts()
+def test_without_respawn_a_killed_segment_fails_the_run_naming_node_and_host(ros_domain, tmp_path, leaves_nothing):
+    def faults(net, procs):
+        _wait_running(tmp_path)
+        time.sleep(1.0)
+        _kill_segment(3, tmp_path)
+
+    with pytest.raises(launch.LaunchError) as err:
+        run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 60.0, 3, faults=faults, input_timeout=5.0)
+    assert "host 1 (10.77.0.2; segments=0-5): node /caterpillar/segment_3 exited with status -9" in str(err.value)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@needs_hosts()
+@pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
+def test_a_host_cut_off_and_restored(realtime, ros_domain, tmp_path, leaves_nothing):
+    cut = {}
+
+    def faults(net, procs):
+        _wait_running(tmp_path)
+        time.sleep(1.0)
+        net.cut(1)
+        cut["t"] = time.monotonic()
+        time.sleep(3.0)
+        net.restore(1)
+
+    duration = 15.0 if realtime else 6.0
+    cfg, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 12, duration, 3, realtime=realtime, faults=faults,
+                          sets={"feedback": "rescaled"} if realtime else None)
+    assert "t" in cut
+    if realtime:  # it went on, and counted the ticks it lost (3 s at 100 Hz)
+        assert s["realtime"]["stale_input_ticks"] >= 200, s["realtime"]
+        assert s["distance_cm"] > 0.1
+    else:  # it paused and resumed where it was
+        ref = reference.simulate(cfg)
+        np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(s["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+        assert s["timing"]["run_wall_s"] > 3.0
+
+
+@pytest.mark.ros
+@needs_hosts(loss=True)
+def test_a_recorder_on_its_own_host_under_loss_holds_every_message(ros_domain, tmp_path, leaves_nothing):
+    bag = tmp_path / "run.mcap"
+
+    def layout(spec):
+        return [[Part("plant")], [Part("segments", 0, spec.n_oscillators - 1)],
+                [Part("recorder", path=str(bag))], [Part("monitor")]]
+
+    run_on_hosts(tmp_path, ros_domain, "model_ii", 5, 3.0, 4, loss=0.05, layout=layout, record=str(bag))
+    counts = {name: t.count for name, t in reader.info(bag).topics.items()}
+    n = 300  # by the schedule (as on one host): states, shears, clocks 0..n; phases 0..n+1; markers every 10
+    expected = {"/caterpillar/body/state": n + 1, "/clock": n + 1, "/caterpillar/body/markers": n // 10 + 1}
+    for k in range(4):
+        expected[f"/caterpillar/segment_{k}/shear"] = n + 1
+        expected[f"/caterpillar/segment_{k}/phase"] = n + 2
+    assert counts == expected
+
+
+@pytest.mark.ros
+@needs_hosts()
+@pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
+def test_losing_the_plant_host_stops_every_other_host_within_the_input_timeout(realtime, ros_domain, tmp_path,
+                                                                              leaves_nothing):
+    timeout = 4.0
+    ended: dict[int, float] = {}
+
+    def faults(net, procs):
+        _wait_running(tmp_path)
+        time.sleep(1.5)
+        net.cut(0)
+        t_cut = time.monotonic()
+        while any(procs[i].poll() is None for i in (1, 2)) and time.monotonic() - t_cut < 60:
+            for i in (1, 2):
+                if procs[i].poll() is not None and i not in ended:
+                    ended[i] = time.monotonic() - t_cut
+            time.sleep(0.05)
+        for i in (1, 2):
+            ended.setdefault(i, time.monotonic() - t_cut)
+
+    with pytest.raises(launch.LaunchError):
+        run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 120.0, 3, realtime=realtime, input_timeout=timeout,
+                     faults=faults)
+    for i in (1, 2):
+        assert ended[i] <= timeout + 3.0, ended  # the timeout, the poll periods and the stop
+        err = (tmp_path / f"host{i}.log").read_text()
+        assert re.search(r"lost the plant|no input on /caterpillar/segment_\d+/shear", err), err
