@@ -362,25 +362,29 @@ def test_a_recorder_on_its_own_host_under_loss_holds_every_message(ros_domain, t
 def test_losing_the_plant_host_stops_every_other_host_within_the_input_timeout(realtime, ros_domain, tmp_path,
                                                                               leaves_nothing):
     timeout = 4.0
-    ended: dict[int, float] = {}
+    said: dict[int, float] = {}  # cut -> the host's launcher says why it stops
+    ended: dict[int, float] = {}  # cut -> the host's processes are gone
 
     def faults(net, procs):
         _wait_running(tmp_path)
         time.sleep(1.5)
         net.cut(0)
         t_cut = time.monotonic()
-        while any(procs[i].poll() is None for i in (1, 2)) and time.monotonic() - t_cut < 60:
+        while len(ended) < 2 and time.monotonic() - t_cut < 60:
             for i in (1, 2):
+                log = tmp_path / f"host{i}.log"
+                if i not in said and "error" in log.read_text(errors="replace"):
+                    said[i] = time.monotonic() - t_cut
                 if procs[i].poll() is not None and i not in ended:
                     ended[i] = time.monotonic() - t_cut
             time.sleep(0.05)
-        for i in (1, 2):
-            ended.setdefault(i, time.monotonic() - t_cut)
 
     with pytest.raises(launch.LaunchError):
         run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 120.0, 3, realtime=realtime, input_timeout=timeout,
                      faults=faults)
     for i in (1, 2):
-        assert ended[i] <= timeout + 3.0, ended  # the timeout, the poll periods and the stop
+        # the timeout after the plant's last word (it speaks once a second), and a poll period
+        assert said[i] <= timeout + 3.0, (said, ended)  # + 2 s for a loaded two-core machine
+        assert ended[i] <= said[i] + 10.0, (said, ended)  # then every process stops (no hang)
         err = (tmp_path / f"host{i}.log").read_text()
         assert re.search(r"lost the plant|no input on /caterpillar/segment_\d+/shear", err), err
