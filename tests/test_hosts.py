@@ -388,3 +388,36 @@ def test_losing_the_plant_host_stops_every_other_host_within_the_input_timeout(r
         assert ended[i] <= said[i] + 10.0, (said, ended)  # then every process stops (no hang)
         err = (tmp_path / f"host{i}.log").read_text()
         assert re.search(r"lost the plant|no input on /caterpillar/segment_\d+/shear", err), err
+
+
+def _namespaces_of(pid: int) -> list[str]:
+    return [ns for ns in nethosts.namespaces() if ns.startswith(f"cat{pid}_")]
+
+
+@pytest.mark.ros
+@needs_hosts()
+def test_ctrl_c_and_a_crashed_launcher_leave_no_hosts_behind(ros_domain, tmp_path):
+    args = [EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", "600", "--hosts", "2",
+            "--domain", str(ros_domain), "--json"]
+    procs = []
+    for sig, name in ((signal.SIGINT, "int"), (signal.SIGKILL, "kill")):
+        log_dir = tmp_path / name
+        proc = subprocess.Popen([*args, "--log-dir", str(log_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        procs.append(proc)
+        _wait_running(log_dir)
+        assert len(_namespaces_of(proc.pid)) == 3  # two hosts and the switch
+        proc.send_signal(sig)
+        proc.communicate(timeout=60)
+        if sig == signal.SIGINT:
+            assert proc.returncode == 130
+            assert _namespaces_of(proc.pid) == []
+        else:  # a crash: the hosts' launchers die with it; its namespaces wait for the next launcher
+            assert proc.returncode == -9 and len(_namespaces_of(proc.pid)) == 3
+            assert proc.pid in [int(m.group(1)) for ns in nethosts.cleanup_stale()
+                                if (m := re.match(r"cat(\d+)_", ns))]
+            assert _namespaces_of(proc.pid) == []
+        deadline = time.monotonic() + 15
+        while subprocess.run(["pgrep", "-f", str(log_dir)], capture_output=True).returncode == 0:
+            assert time.monotonic() < deadline, "processes left behind"
+            time.sleep(0.2)

@@ -71,6 +71,7 @@ class SegmentNode(Node):
         self.declare_parameter("discovery_timeout", 60.0)
         self.declare_parameter("initial_tick", 0)  # a respawned node resumes here
         self.declare_parameter("run_id", "")  # messages of another run (same domain) are dropped
+        self.declare_parameter("bump_phase", 0.0)  # setting it knocks the phase to that value (a perturbation)
 
         g = self._get
         self.k = int(g("segment"))
@@ -138,6 +139,13 @@ class SegmentNode(Node):
         live = {"omega", "epsilon", "sigma"}
         changes = {}
         for p in params:
+            if p.name == "bump_phase":  # a perturbation, as a biologist would give the animal
+                value = p.value
+                if not (isinstance(value, float) and 0.0 <= value < osc.TWO_PI):
+                    return SetParametersResult(successful=False, reason=f"bump_phase {value!r}: a phase in [0, 2 pi)")
+                self.theta = value  # the next tick steps from here
+                self.get_logger().info(f"phase knocked to {value:.3f} at tick {self.tick}")
+                continue
             if p.name not in live:
                 return SetParametersResult(successful=False, reason=f"{p.name} cannot change while running")
             changes[p.name] = p.value

@@ -1,0 +1,257 @@
+"""Benchmark: faults in the node graph, and what they cost (issue "Across hosts and through faults").
+
+1. Re-entrainment. A converged real-time run (Model ii, N = 12, printed and rescaled
+   feedback) on this host; one segment is SIGKILLed (and respawned by the launcher),
+   or its phase is knocked to a random value (a "bump", the `bump_phase` parameter).
+   Recovery time: from the event until every pair lag (averaged over one period,
+   2 s) is back within 0.2 rad of its value over the 10 s before the event, and stays
+   there for 10 s. Middle (5) and end (10) segments, several events each.
+2. Loss. Real-time speed and rear-to-front lag, and lockstep ticks/s, against packet
+   loss on every host (3 simulated hosts; needs root and iptables).
+3. Discovery across 3 hosts: launch to the first tick for N = 12 and N = 48, simple
+   discovery against the Fast DDS Discovery Server, side by side.
+
+Prints tables, then one JSON object as the last line (reentrainment_p50_s,
+reentrainment_max_s, bump_recovery_p50_s, loss_table, discovery, ...).
+
+    scripts/env.sh python bench/faults.py [--quick] [--skip-hosts]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from caterpillar_bringup import analysis, config, launch
+from caterpillar_bringup.net import hosts as nethosts
+from caterpillar_bringup.net import sysdeps
+
+EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+PERIOD = 2.0  # s, 2 pi / omega
+TOL, HOLD = 0.2, 10.0
+
+
+class Probe:
+    """Follows body/state (wall time, phases) and sets segment parameters, in this process."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from caterpillar_msgs.msg import BodyState
+        from plant_sim.node import STATE_QOS
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(args=[], context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("fault_probe", context=self.ctx)
+        self.t: list[float] = []
+        self.theta: list[np.ndarray] = []
+        self.node.create_subscription(BodyState, "/caterpillar/body/state", self._on_state, STATE_QOS)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _on_state(self, msg) -> None:
+        with self.lock:
+            self.t.append(time.monotonic())
+            self.theta.append(np.array(msg.phase))
+
+    def _spin(self) -> None:
+        while not self.stop.is_set():
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def series(self) -> tuple[np.ndarray, np.ndarray]:
+        with self.lock:
+            return np.array(self.t), np.array(self.theta)
+
+    def bump(self, k: int, value: float) -> None:
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, f"/caterpillar/segment_{k}")
+        deadline = time.monotonic() + 10
+        while not client.services_are_ready() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        fut = client.set_parameters([Parameter("bump_phase", value=float(value))])
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        res = fut.result()
+        assert res is not None and res.results[0].successful, res
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+def smoothed_lags(t: np.ndarray, theta: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Pair lags (wrapped) averaged over the period before each time in `at` (circular mean)."""
+    lags = analysis.pair_lags(theta)  # (T, K-1)
+    z = np.exp(1j * lags)
+    c = np.vstack([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
+    lo = np.searchsorted(t, at - PERIOD)
+    hi = np.searchsorted(t, at)
+    n = np.maximum(hi - lo, 1)[:, None]
+    return np.angle((c[hi] - c[lo]) / n)
+
+
+def recovery_time(t, theta, t_event: float) -> float:
+    """Seconds from the event until the smoothed lags are within TOL of their value over the
+    10 s before the event and stay there for HOLD s (inf if never in the record)."""
+    before = (t > t_event - 10.0) & (t < t_event - 0.05)
+    ref = np.angle(np.mean(np.exp(1j * analysis.pair_lags(theta[before])), axis=0))
+    grid = np.arange(t_event + 0.1, t[-1], 0.1)
+    if len(grid) == 0:
+        return math.inf
+    lag = smoothed_lags(t, theta, grid)
+    ok = np.all(np.abs(np.angle(np.exp(1j * (lag - ref)))) < TOL, axis=1)
+    hold = int(round(HOLD / 0.1))
+    for i in range(len(ok) - hold):
+        if ok[i:i + hold].all():
+            return float(grid[i] - t_event)
+    return math.inf
+
+
+def kill_segment(k: int, log_dir: Path) -> None:
+    pattern = f"--index {k} --ros-args -r __ns:=/caterpillar --params-file {log_dir}/params.yaml"
+    subprocess.run(["pkill", "-KILL", "-f", "--", pattern], check=True)
+
+
+def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, domain: int) -> list[dict]:
+    """One long real-time run; the events one after the other, each once the last recovered."""
+    log_dir = Path(tempfile.mkdtemp(prefix=f"faults-{reading}-"))
+    budget = warmup + len(events) * 45.0
+    proc = subprocess.Popen([EXE, "launch", "--config", "model_ii", "--segments", "12", "--realtime", "--respawn",
+                             "--duration", str(budget), "--set", f"feedback={reading}", "--domain", str(domain),
+                             "--log-dir", str(log_dir), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    probe = Probe(domain)
+    rng = random.Random(1)
+    out = []
+    try:
+        while not probe.t and proc.poll() is None:
+            time.sleep(0.1)
+        time.sleep(warmup)
+        for kind, k in events:
+            t_event = time.monotonic()
+            if kind == "kill":
+                kill_segment(k, log_dir)
+            else:
+                probe.bump(k, rng.uniform(0, 2 * math.pi))
+            while time.monotonic() - t_event < 40.0:  # recovered and held, or give up at 40 s
+                time.sleep(1.0)
+                t, th = probe.series()
+                r = recovery_time(t, th, t_event)
+                if math.isfinite(r):
+                    break
+            t, th = probe.series()
+            r = recovery_time(t, th, t_event)
+            out.append({"reading": reading, "event": kind, "segment": k, "recovery_s": r})
+            print(f"  {reading:9s} {kind:5s} segment {k:2d}: recovered in {r:.1f} s", flush=True)
+    finally:
+        probe.close()
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return out
+
+
+def hosts_run(model: str, n: int, duration: float, loss: float, domain: int, realtime: bool,
+              discovery_server: str = "", nodes_per_process: int = 1) -> dict:
+    cfg = config.load(model, {"segments": n, "duration": duration, "feedback": "rescaled"})
+    spec = launch.describe(cfg, domain=domain, subnet=True, realtime=realtime, discovery_server=discovery_server,
+                           nodes_per_process=nodes_per_process, input_timeout=60.0)
+    return nethosts.run_on_simulated_hosts(spec, 3, loss=loss, log_dir=tempfile.mkdtemp(prefix="faults-hosts-"))
+
+
+def percentile(values, q):
+    finite = [v for v in values if math.isfinite(v)]
+    if len(finite) < len(values):
+        return math.inf if q >= 50 or not finite else float(np.percentile(finite, q))
+    return float(np.percentile(values, q)) if values else math.nan
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer events and losses (a few minutes)")
+    ap.add_argument("--skip-hosts", action="store_true", help="only the single-host re-entrainment part")
+    args = ap.parse_args()
+    domain = 150 + os.getpid() % 50
+    result: dict = {}
+
+    print("re-entrainment (real time, Model ii, N = 12, one host):", flush=True)
+    events = [("kill", 5), ("kill", 10), ("bump", 5), ("bump", 10)]
+    if not args.quick:
+        events = events + events
+    rows = []
+    for i, reading in enumerate(("printed", "rescaled")):
+        rows += reentrainment(reading, events, warmup=25.0 if args.quick else 40.0, domain=domain + i)
+    kills = [r["recovery_s"] for r in rows if r["event"] == "kill"]
+    bumps = [r["recovery_s"] for r in rows if r["event"] == "bump"]
+    result.update(reentrainment_p50_s=percentile(kills, 50), reentrainment_max_s=max(kills),
+                  bump_recovery_p50_s=percentile(bumps, 50), bump_recovery_max_s=max(bumps), events=rows)
+    print(f"kill: p50 {result['reentrainment_p50_s']:.1f} s, max {result['reentrainment_max_s']:.1f} s; "
+          f"bump: p50 {result['bump_recovery_p50_s']:.1f} s, max {result['bump_recovery_max_s']:.1f} s", flush=True)
+
+    skip = "--skip-hosts" if args.skip_hosts else (
+        "not root" if os.geteuid() != 0 else ", ".join(sysdeps.missing(["ip", "iptables"])))
+    if skip:
+        print(f"loss and discovery across hosts: skipped ({skip})")
+    else:
+        losses = (0.0, 0.05, 0.2) if args.quick else (0.0, 0.01, 0.05, 0.2, 0.5)
+        print("\nloss on every host (3 simulated hosts, N = 12, Model ii rescaled):")
+        print("| loss | real-time speed (cm/s) | real-time lag (rad) | lockstep ticks/s |")
+        print("| --- | --- | --- | --- |")
+        table = []
+        for j, p in enumerate(losses):
+            row = {"loss": p}
+            try:
+                rt = hosts_run("model_ii", 12, 15.0 if args.quick else 30.0, p, domain + 10 + j, True)
+                row.update(realtime_speed_cm_s=rt["speed_cm_s"], realtime_lag_rad=rt["phase_lag_rad"],
+                           realtime_stale_input_ticks=rt["realtime"]["stale_input_ticks"])
+            except Exception as exc:  # a loss the run does not survive is a result too
+                row.update(realtime_speed_cm_s=math.nan, realtime_lag_rad=math.nan, realtime_error=str(exc)[:200])
+            try:
+                ls = hosts_run("model_ii", 12, 3.0, p, domain + 20 + j, False)
+                row["lockstep_ticks_per_s"] = ls["timing"]["ticks_per_s"]
+            except Exception as exc:
+                row.update(lockstep_ticks_per_s=0.0, lockstep_error=str(exc)[:200])
+            table.append(row)
+            print(f"| {p:.0%} | {row['realtime_speed_cm_s']:.3f} | {row['realtime_lag_rad']:.2f} | "
+                  f"{row['lockstep_ticks_per_s']:.1f} |", flush=True)
+        result["loss_table"] = table
+
+        print("\ndiscovery across 3 hosts (launch to first tick, lockstep):")
+        disc = {}
+        for n, npp in ((12, 1), (48, 4)):
+            for mode, server in (("simple", ""), ("discovery_server", "auto")):
+                s = hosts_run("model_ii", n, 1.0, 0.0, domain + 30 + n % 7 + len(disc), False, server, npp)
+                disc[f"N{n}_{mode}"] = s["timing"]["startup_s"]
+                print(f"  N = {n:2d} ({-(-(n - 1) // npp)} segment processes), {mode:16s}: "
+                      f"{s['timing']['startup_s']:.1f} s", flush=True)
+        result["discovery_startup_s"] = disc
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
