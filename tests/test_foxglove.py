@@ -122,14 +122,16 @@ def test_a_client_gets_every_topic_raw_with_the_recorders_schema_and_the_runs_ti
                 client.subscribe(scene_ch["id"]): "scene"}
         client.pump(60, until=lambda: len(client.messages) > 300 and len(client.of(3)) > 5)
         idle.pump(1.0)
+        graph_topics = {f"/caterpillar/segment_{k}/{t}" for k in range(3) for t in ("phase", "shear")} | {
+            "/caterpillar/body/state", "/caterpillar/body/markers", "/clock"}
+        for topic in graph_topics:  # each within a second or so of appearing (discovery runs every second)
+            client.channel(topic, wait=30)
         advertised = {c["topic"]: c for c in client.channels.values()}
     finally:
-        out, err = proc.communicate(timeout=180)
+        out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     for c in (client, idle):
         c.close()
-    graph_topics = {f"/caterpillar/segment_{k}/{t}" for k in range(3) for t in ("phase", "shear")} | {
-        "/caterpillar/body/state", "/caterpillar/body/markers", "/clock"}
     assert graph_topics <= set(advertised), sorted(advertised)
     # the same schema text the recorder wrote, with the ROS 2 type as schema name, cdr, raw
     from mcap.reader import make_reader
