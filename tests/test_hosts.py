@@ -208,8 +208,7 @@ def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: floa
                 th.start()
                 threads.append(th)
         try:
-            return cfg, nethosts.run_parts_on(net, spec, layout, run_file, tmp_path, LaunchError=launch.LaunchError,
-                                              on_started=started)
+            return cfg, nethosts.run_parts_on(net, spec, layout, run_file, tmp_path, on_started=started)
         finally:
             for th in threads:
                 th.join(timeout=30)
@@ -303,9 +302,10 @@ def test_without_respawn_a_killed_segment_fails_the_run_naming_node_and_host(ros
         time.sleep(1.0)
         _kill_segment(3, tmp_path)
 
-    with pytest.raises(launch.LaunchError) as err:
+    with pytest.raises(launch.NodeFailed) as err:
         run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 60.0, 3, faults=faults, input_timeout=5.0)
     assert "host 1 (10.77.0.2; segments=0-5): node /caterpillar/segment_3 exited with status -9" in str(err.value)
+    assert (err.value.node, err.value.host, err.value.status) == ("/caterpillar/segment_3", "host 1 (10.77.0.2)", -9)
 
 
 @pytest.mark.ros
@@ -379,7 +379,7 @@ def test_losing_the_plant_host_stops_every_other_host_within_the_input_timeout(r
                     ended[i] = time.monotonic() - t_cut
             time.sleep(0.05)
 
-    with pytest.raises(launch.LaunchError):
+    with pytest.raises((launch.PlantLost, launch.InputMissing)):
         run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 120.0, 3, realtime=realtime, input_timeout=timeout,
                      faults=faults)
     for i in (1, 2):

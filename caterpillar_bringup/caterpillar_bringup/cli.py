@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import tempfile
 import time
@@ -71,19 +70,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _describe(args: argparse.Namespace, cfg: config.ModelConfig, **extra):
-    from . import launch
-
-    return launch.describe(cfg, realtime=args.realtime, domain=args.domain, respawn=args.respawn,
-                           nodes_per_process=args.nodes_per_process, input_timeout=args.input_timeout,
-                           startup_timeout=args.startup_timeout, executor=args.executor,
-                           subnet=args.subnet or bool(args.run_file) or args.hosts is not None,
-                           record=args.record is not None, extra_remaps=args.remap, hardware=args.hardware,
-                           calibration=args.calibration, reconnect=args.reconnect,
-                           discovery_server=args.discovery_server or "",
-                           discovery_timeout=args.discovery_timeout, **extra)
-
-
 def _run_options_given(args: argparse.Namespace) -> list[str]:
     given = [f"--{n}" for n in ("segments", "duration", "seed", "domain", "hardware") if getattr(args, n) is not None]
     given += [f"--{n}" for n in ("set", "remap") if getattr(args, n)]
@@ -92,47 +78,42 @@ def _run_options_given(args: argparse.Namespace) -> list[str]:
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
-    from . import launch, runfile
+    """A thin user of caterpillar_bringup.api.Run."""
+    import signal
+
+    from . import runfile
+    from .api import Run
+    from .launch import _sigterm_as_interrupt
 
     progress = sys.stderr.isatty() and not args.json
-    if args.domain is not None:
-        launch.validate_domain(args.domain)
-    if args.hosts is not None:
-        from .net import hosts
-
-        if args.part or args.run_file:
-            raise launch.LaunchError("--hosts places every part itself: no --part or --run-file with it")
-        cfg = load_config(args)
-        spec = _describe(args, cfg)
-        summary = hosts.run_on_simulated_hosts(spec, args.hosts, loss=args.loss, record=args.record,
-                                               log_dir=args.log_dir, progress=progress)
-        print_summary({"config": cfg.name, **summary}, args.json)
-        return 0
-    if args.loss:
-        raise launch.LaunchError("--loss needs --hosts H: loss is injected on the simulated hosts' links")
     run_file = Path(args.run_file) if args.run_file else None
     if run_file is not None and run_file.exists():
         given = _run_options_given(args)
         if given:
             raise runfile.RunFileError(f"{run_file} already describes the run: drop {', '.join(given)} "
                                        f"(or remove the file to describe a new run)")
-        spec = runfile.RunSpec.load(run_file)
-        name = spec.config
+        run = Run.from_run_file(run_file, args.part, log_dir=args.log_dir, progress=progress)
     else:
-        cfg = load_config(args)
-        spec = _describe(args, cfg)
-        name = cfg.name
-        if spec.domain < 0:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = spec.discovery.range
-            spec.domain = launch._free_domain()
-        if run_file is not None:
-            spec.write(run_file)
-            print(f"caterpillar launch: wrote the run file {run_file} (run {spec.run_id}, domain {spec.domain}): "
-                  f"start the other hosts' parts with --run-file {run_file} --part ...", file=sys.stderr)
-    parts = [runfile.parse_part(p, spec.n_oscillators) for p in args.part] or runfile.all_parts(spec, args.record)
-    summary = launch.run_parts(spec, parts, log_dir=args.log_dir, progress=progress)
+        run = Run(args.config, segments=args.segments, duration=args.duration, seed=args.seed,
+                  set=config.parse_set(args.set), realtime=args.realtime, domain=args.domain, record=args.record,
+                  remaps=args.remap, respawn=args.respawn, nodes_per_process=args.nodes_per_process,
+                  input_timeout=args.input_timeout, startup_timeout=args.startup_timeout,
+                  discovery_timeout=args.discovery_timeout, subnet=args.subnet,
+                  discovery_server=args.discovery_server or "", hardware=args.hardware,
+                  calibration=args.calibration, reconnect=args.reconnect, executor=args.executor,
+                  parts=args.part, run_file=run_file, log_dir=args.log_dir, hosts=args.hosts, loss=args.loss,
+                  progress=progress)
+    previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)  # a clean stop, as Ctrl-C
+    try:
+        with run:
+            if run_file is not None and args.part and not args.json:
+                print(f"caterpillar launch: run {run.run_id} on domain {run.domain} ({run_file}): start the other "
+                      f"hosts' parts with --run-file {run_file} --part ...", file=sys.stderr)
+            summary = run.wait()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     if "distance_cm" in summary:
-        print_summary({"config": name, **summary}, args.json)
+        print_summary(summary, args.json)
     elif args.json:
         print(json.dumps(summary))
     else:

@@ -40,7 +40,55 @@ MAX_DOMAIN = 232  # Fast DDS in these wheels exits on larger ids (ROS_WHEELS.md)
 
 
 class LaunchError(RuntimeError):
-    """The run failed; the message names the node and the reason."""
+    """A run that cannot start or that failed; the message is what `caterpillar launch` prints.
+
+    Raised as is for options refused before anything starts; a started run that fails
+    raises one of the subclasses below."""
+
+
+class RunFailed(LaunchError):
+    """A started run failed. `node`, `host`, `topic`, `tick` say where, when known (else None)."""
+
+    def __init__(self, message: str, *, node: str | None = None, host: str | None = None,
+                 topic: str | None = None, tick: int | None = None) -> None:
+        super().__init__(message)
+        self.node, self.host, self.topic, self.tick = node, host, topic, tick
+
+
+class NodeFailed(RunFailed):
+    """A node exited with an error or was killed (`status` is its exit status)."""
+
+    def __init__(self, message: str, *, status: int | None = None, **where) -> None:
+        super().__init__(message, **where)
+        self.status = status
+
+
+class InputMissing(NodeFailed):
+    """A node waited longer than its input timeout for `topic` at `tick` (lockstep), or
+    for its shear (real time: the plant is gone)."""
+
+
+class DiscoveryFailed(RunFailed):
+    """The run's nodes never all found each other (the message names the missing ones)."""
+
+
+class PlantLost(RunFailed):
+    """A host without the plant stopped hearing it for longer than the input timeout."""
+
+
+def failure(message: str, node: str | None = None, status: int | None = None, host: str | None = None) -> RunFailed:
+    """The RunFailed subclass for a node's last error line, with where it happened."""
+    topic = tick = None
+    m = re.search(r"no input on (/[^\s,]+)(?:[^\n]*? for tick (\d+))?", message)
+    if m:
+        topic, tick = m.group(1), int(m.group(2)) if m.group(2) else None
+        return InputMissing(message, node=node, status=status, host=host, topic=topic, tick=tick)
+    if "graph incomplete" in message or "never heard the plant" in message:
+        return DiscoveryFailed(message, node=node, host=host)
+    if "lost the plant" in message:
+        m = re.search(r"at tick (\d+)", message)
+        return PlantLost(message, node=node, host=host, tick=int(m.group(1)) if m else None)
+    return NodeFailed(message, node=node, status=status, host=host)
 
 
 def validate_domain(domain: int) -> int:
@@ -264,7 +312,7 @@ class Monitor:
 
 
 def pick_domain(seed: int | None = None) -> int:
-    rng = random.Random(seed if seed is not None else os.getpid() ^ int(time.time()))
+    rng = random.Random(seed) if seed is not None else random.SystemRandom()  # two runs started at once differ
     return rng.randint(100, MAX_DOMAIN)
 
 
@@ -291,6 +339,8 @@ def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = N
              heartbeat_ms: float | None = None, discovery_timeout: float | None = None,
              run_id: str | None = None) -> RunSpec:
     """The run description every host of the run reads (validated before anything starts)."""
+    input_timeout, startup_timeout, reconnect = float(input_timeout), float(startup_timeout), float(reconnect)
+    discovery_timeout = float(discovery_timeout) if discovery_timeout is not None else None
     realtime = realtime or hardware is not None  # the robot runs on the wall clock
     clock_mode = "realtime" if realtime else "lockstep"
     remaps = _check_remaps(extra_remaps or [], cfg.n_oscillators)
@@ -390,10 +440,13 @@ def discovery_server_command(host: str, port: int) -> list[str]:
     return [str(exe), "-i", "0", "-l", host, "-p", str(port)]
 
 
-def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None,
-              progress: bool = False) -> dict[str, Any]:
+def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, progress: bool = False,
+              stop: threading.Event | None = None, on_monitor=None) -> dict[str, Any]:
     """Start this host's share of a run, supervise it until the run ends, and return the
-    summary (with the monitor part) or what this host did."""
+    summary (with the monitor part) or what this host did.
+
+    `stop` (an Event) ends the run early: the summary is of the ticks so far, with
+    "stopped": true. `on_monitor(monitor)` is called once the monitor follows the run."""
     kinds = {p.kind for p in parts}
     if not parts:
         raise LaunchError("no part to run")
@@ -429,8 +482,11 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None,
     if main_thread:
         signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     bar = None
+    stopped = False
     try:
         monitor.start()
+        if on_monitor is not None:
+            on_monitor(monitor)
         t_launch = time.monotonic()
         for ch in children:
             ch.start(env)
@@ -440,11 +496,14 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None,
             bar = tqdm(total=spec.n_ticks, unit="tick", desc="launch", leave=False)
         t_wall0 = None
         while True:
+            if stop is not None and stop.is_set():
+                stopped = True
+                break
             if has_plant:
                 code = children[0].proc.poll()
                 if code is not None:
                     if code != 0:
-                        raise LaunchError(_root_cause(children))
+                        raise _root_cause(children)
                     break
             elif monitor.plant_state == "complete":
                 break
@@ -461,7 +520,7 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None,
                     print(f"caterpillar launch: {ch.name}{where} exited with status {c}; respawning", file=sys.stderr)
                     ch.start(env, extra=_resume_args(ch, monitor.last, run_dir))
                     continue
-                raise LaunchError(_root_cause(children) + where)
+                raise _root_cause(children, where=where)
             if bar is not None and monitor.last_tick >= 0:
                 if t_wall0 is None:
                     t_wall0 = time.monotonic()
@@ -473,20 +532,24 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None,
         report: dict[str, Any] = {"run_id": spec.run_id, "domain_id": spec.domain, "log_dir": str(run_dir),
                                   "parts": [str(p) for p in parts]}
         if not has_monitor:
-            report["state"] = "complete"
+            report["state"] = "stopped" if stopped else "complete"
             return report
         # the plant finished: wait for its last state to arrive here
         # (real time: the plant stops on the wall clock, so the tick count is what it managed)
         deadline = time.monotonic() + 5.0
         n_ticks = spec.n_ticks
-        if spec.realtime:
+        if stopped:
+            n_ticks = max(monitor.last_tick, 0)
+            report["stopped"] = True
+        elif spec.realtime:
             while monitor.plant_state != "complete" and time.monotonic() < deadline:
                 time.sleep(0.02)
             n_ticks = max(monitor.last_tick, 1)
         while monitor.last_tick < n_ticks and time.monotonic() < deadline:
             time.sleep(0.02)
         if monitor.last_tick < n_ticks or monitor.last is None:
-            raise LaunchError(f"the monitor saw tick {monitor.last_tick} of {n_ticks}: the last body state was lost")
+            raise RunFailed(f"the monitor saw tick {monitor.last_tick} of {n_ticks}: the last body state was lost",
+                            tick=monitor.last_tick)
         summary = monitor.summary(spec.control_dt)
         if monitor.foreign:
             print(f"caterpillar launch: warning: {monitor.foreign} body states of another run on domain "
@@ -523,12 +586,12 @@ def _check_plant_alive(monitor: "Monitor", spec: RunSpec, t_launch: float) -> No
             others = ", ".join(repr(r) for r in sorted(monitor.foreign_plants))
             hint = (f"; heard the plant of run {others} instead: an old or another run file?" if others
                     else f" (is its host up, on domain {spec.domain}?)")
-            raise LaunchError(f"never heard the plant {plant} of run {spec.run_id!r} within "
-                              f"{spec.discovery_timeout:g} s" + hint)
+            raise DiscoveryFailed(f"never heard the plant {plant} of run {spec.run_id!r} within "
+                                  f"{spec.discovery_timeout:g} s" + hint, node=plant)
     elif now - monitor.plant_heard > spec.input_timeout:
-        raise LaunchError(f"lost the plant {plant}: no word from it for {now - monitor.plant_heard:.1f} s "
-                          f"(input timeout {spec.input_timeout:g} s; its host is down or cut off) "
-                          f"at tick {monitor.plant_tick}")
+        raise PlantLost(f"lost the plant {plant}: no word from it for {now - monitor.plant_heard:.1f} s "
+                        f"(input timeout {spec.input_timeout:g} s; its host is down or cut off) "
+                        f"at tick {monitor.plant_tick}", node=plant, tick=monitor.plant_tick)
 
 
 def _resume_args(ch: Child, last_state, run_dir: Path) -> list[str]:
@@ -542,21 +605,23 @@ def _resume_args(ch: Child, last_state, run_dir: Path) -> list[str]:
     return ["--params-file", str(path)]
 
 
-def _root_cause(children: list[Child], grace: float = 1.0) -> str:
+def _root_cause(children: list[Child], grace: float = 1.0, where: str = "") -> RunFailed:
     """The failure to report when nodes die: in lockstep one stuck node stalls its
     neighbours too, so after a short grace the report is the failed node stuck at
     the earliest tick (the one whose input really was missing), else the first."""
     time.sleep(grace)
     failed = [(ch, ch.proc.poll()) for ch in children if ch.proc is not None and ch.proc.poll() not in (None, 0)]
     if not failed:
-        return "a node failed without an exit status"
+        return RunFailed("a node failed without an exit status")
 
     def tick(item):
         m = re.search(r"for tick (\d+)", item[0].reason())
         return int(m.group(1)) if m else sys.maxsize
 
     ch, code = min(failed, key=tick)
-    return f"node {NAMESPACE}/{ch.name} exited with status {code}: {ch.reason()}"
+    host = where.removeprefix(" on ") or None
+    return failure(f"node {NAMESPACE}/{ch.name} exited with status {code}: {ch.reason()}{where}",
+                   node=f"{NAMESPACE}/{ch.name}", status=code, host=host)
 
 
 def _sigterm_as_interrupt(signum, frame) -> None:

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..launch import RunFailed, failure, pick_domain
 from ..runfile import Part, RunSpec, split_segments
 from .errors import NetError
 from .sysdeps import require
@@ -177,11 +178,9 @@ def place(spec: RunSpec, hosts: int, record: str | None) -> list[list[Part]]:
 
 
 def run_on_simulated_hosts(spec: RunSpec, hosts: int, *, loss: float = 0.0, record: str | None = None,
-                           log_dir: str | None = None, progress: bool = False) -> dict[str, Any]:
+                           log_dir: str | None = None, progress: bool = False, stop=None) -> dict[str, Any]:
     """The run on `hosts` simulated hosts; the same summary as one host gives."""
     import tempfile
-
-    from ..launch import LaunchError, pick_domain
 
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-hosts-"))
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -193,11 +192,11 @@ def run_on_simulated_hosts(spec: RunSpec, hosts: int, *, loss: float = 0.0, reco
         spec.discovery.range = "SUBNET"
         layout = place(spec, hosts, record)
         run_file = spec.write(run_dir / "run.yaml")
-        return run_parts_on(net, spec, layout, run_file, run_dir, progress=progress, LaunchError=LaunchError)
+        return run_parts_on(net, spec, layout, run_file, run_dir, progress=progress, stop=stop)
 
 
 def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], run_file: Path, run_dir: Path,
-                 *, progress: bool = False, LaunchError=RuntimeError, on_started=None) -> dict[str, Any]:
+                 *, progress: bool = False, on_started=None, stop=None) -> dict[str, Any]:
     """Start one `caterpillar launch --part ...` per host that has parts; wait for them;
     return the monitor's summary. `on_started(procs)` lets a caller inject faults."""
     procs: dict[int, subprocess.Popen] = {}
@@ -221,6 +220,8 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
         failed: list[tuple[float, int]] = []
         first_done = None
         while any(p.poll() is None for p in procs.values()):
+            if stop is not None and stop.is_set():
+                raise KeyboardInterrupt  # stopped: every host is stopped below
             for i, p in procs.items():
                 if p.poll() not in (None, 0) and all(i != j for _, j in failed):
                     failed.append((time.monotonic(), i))
@@ -238,13 +239,13 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
             if p.poll() not in (None, 0) and all(i != j for _, j in failed):
                 failed.append((time.monotonic(), i))
         if failed:
-            raise LaunchError(_host_failure(failed, logs, layout, net))
+            raise _host_failure(failed, logs, layout, net)
         monitor = [i for i, parts in enumerate(layout) if any(p.kind == "monitor" for p in parts)]
         if not monitor:
             return {"run_id": spec.run_id, "state": "complete"}
         m = procs[monitor[0]]
         if m.poll() != 0:
-            raise LaunchError(f"host {monitor[0]} ({net.addresses[monitor[0]]}; monitor) did not finish with its "
+            raise RunFailed(f"host {monitor[0]} ({net.addresses[monitor[0]]}; monitor) did not finish with its "
                               f"summary: {_error_line(logs[monitor[0]])}")
         out = m.stdout.read().decode(errors="replace").strip().splitlines()
         summary = json.loads(out[-1])
@@ -277,14 +278,17 @@ def _error_line(log: Path) -> str:
 _CONSEQUENCE = ("lost the plant", "no input on", "never heard the plant")
 
 
-def _host_failure(failed, logs, layout, net) -> str:
+def _host_failure(failed, logs, layout, net) -> RunFailed:
     """One line: the host whose failure is the cause (a killed node before the
     timeouts it causes elsewhere), naming the host, its address and its parts."""
     lines = [(i, _error_line(logs[i])) for _, i in failed]
     causes = [x for x in lines if not any(c in x[1] for c in _CONSEQUENCE)] or lines
     i, line = causes[0]
     line = re.sub(r"^caterpillar launch: error: ", "", line)
-    return f"host {i} ({net.addresses[i]}; {', '.join(str(p) for p in layout[i])}): {line}"
+    m = re.match(r"node (\S+) exited with status (-?\d+)", line)
+    return failure(f"host {i} ({net.addresses[i]}; {', '.join(str(p) for p in layout[i])}): {line}",
+                   node=m.group(1) if m else None, status=int(m.group(2)) if m else None,
+                   host=f"host {i} ({net.addresses[i]})")
 
 
 def _die_with_parent() -> None:

@@ -1,0 +1,372 @@
+"""The launcher as a Python API: a script describes a run, starts it without blocking,
+follows the body, steers it, stops it, and gets the summary `caterpillar launch --json`
+prints. `caterpillar launch` is a thin user of this module.
+
+    from caterpillar_bringup.api import Run
+
+    with Run("model_ii", segments=12, duration=60) as run:
+        for s in run.follow(every=5.0):
+            print(f"t = {s.time:5.1f} s  distance {s.distance_cm:6.3f} cm")
+    print(run.summary()["gait"])
+
+A run is a context manager: leaving the block (normally, by an exception or by Ctrl-C)
+stops every process it started. Errors are exceptions carrying what the command prints:
+
+    LaunchError                  the run cannot start (a bad option), or failed:
+      RunFailed                  a started run failed (.node, .host, .topic, .tick)
+        NodeFailed               a node exited with an error or was killed (.status)
+          InputMissing           a node waited too long for an input (.topic, .tick)
+        DiscoveryFailed          the run's nodes never found each other
+        PlantLost                a host lost the plant
+      Refused                    a parameter or grip change refused by the node (.reason)
+    ConfigError, ParameterError  a bad model parameter (before anything starts)
+    RunFileError                 a bad run file or part
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from . import config as _config
+from . import launch as _launch
+from .launch import DiscoveryFailed, InputMissing, LaunchError, NodeFailed, PlantLost, RunFailed
+from .runfile import NAMESPACE, Part, RunFileError, RunSpec, all_parts, parse_part
+
+__all__ = ["Run", "BodySample", "LaunchError", "RunFailed", "NodeFailed", "InputMissing", "DiscoveryFailed",
+           "PlantLost", "Refused", "RunFileError"]
+
+
+class Refused(LaunchError):
+    """A node refused a change (a parameter, a grip); `reason` is what it answered."""
+
+    def __init__(self, message: str, reason: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class BodySample:
+    """The body at one control tick, as the plant published it."""
+
+    tick: int
+    time: float  # simulated (lockstep) or run time (real time), s
+    positions: np.ndarray  # (N,) cm
+    phases: np.ndarray  # (N-1,) rad
+    distance_cm: float  # centre of mass, since tick 0
+
+    @property
+    def phase_lag_rad(self) -> float:
+        """The rear-to-front phase lag at this tick (the sum of the wrapped pair lags)."""
+        from .analysis import pair_lags
+
+        return float(pair_lags(self.phases[None, :]).sum())
+
+
+class Run:
+    """One run of the node graph: the plant and N - 1 segment nodes (or this host's parts of it).
+
+    Describe it with a model config (a name such as "model_ii", a YAML path or a
+    `ModelConfig`) and options, or load a run file (`Run.from_run_file`). Nothing starts
+    until `start()` (or entering the `with` block)."""
+
+    def __init__(self, config: str | Path | _config.ModelConfig = "model_ii", *, segments: int | None = None,
+                 duration: float | None = None, seed: int | None = None, set: Mapping[str, Any] | None = None,
+                 segment_params: Mapping[int, Mapping[str, Any]] | None = None, realtime: bool = False,
+                 domain: int | None = None, record: str | Path | None = None, remaps: Sequence[str] = (),
+                 respawn: bool = False, nodes_per_process: int = 1, input_timeout: float = 10.0,
+                 startup_timeout: float = 60.0, discovery_timeout: float | None = None, subnet: bool = False,
+                 discovery_server: str = "", hardware: str | None = None, calibration: str | None = None,
+                 reconnect: float = 0.0, executor: str = "events", parts: Sequence[str | Part] | None = None,
+                 run_file: str | Path | None = None, log_dir: str | Path | None = None,
+                 hosts: int | None = None, loss: float = 0.0, progress: bool = False) -> None:
+        """`set`: model parameters for every node (as `--set NAME=VALUE`); `segment_params`:
+        per-segment overrides, e.g. {3: {"sigma": 0.5}}; `parts`: this host's share (default
+        all); `run_file`: written at start (then the other hosts take it); `hosts`: the run on
+        that many hosts simulated here (network namespaces, root), `loss` on their links."""
+        if hosts is not None and (parts or run_file is not None):
+            raise LaunchError("hosts places every part itself: no parts or run file with it")
+        if loss and hosts is None:
+            raise LaunchError("--loss needs --hosts H: loss is injected on the simulated hosts' links")
+        overrides = dict(set or {})
+        for name, value in (("segments", segments), ("duration", duration), ("seed", seed)):
+            if value is not None:
+                overrides[name] = value
+        if isinstance(config, _config.ModelConfig):
+            cfg = _config.from_mapping(overrides, base=config)
+        else:
+            cfg = _config.load(str(config), overrides)
+        if domain is not None:
+            _launch.validate_domain(domain)
+        spec = _launch.describe(cfg, realtime=realtime, domain=domain, respawn=respawn,
+                                nodes_per_process=nodes_per_process, input_timeout=input_timeout,
+                                startup_timeout=startup_timeout, discovery_timeout=discovery_timeout,
+                                executor=executor, subnet=subnet or run_file is not None or hosts is not None,
+                                record=record is not None, extra_remaps=list(remaps), hardware=hardware,
+                                calibration=calibration, reconnect=reconnect, discovery_server=discovery_server)
+        for k, values in (segment_params or {}).items():
+            _override_segment(spec, cfg, int(k), values)
+        self._init(spec, parts, record, log_dir, progress, cfg.name)
+        self._run_file = Path(run_file) if run_file is not None else None
+        self._hosts, self._loss = hosts, loss
+
+    @classmethod
+    def from_run_file(cls, path: str | Path, parts: Sequence[str | Part] | None = None, *,
+                      log_dir: str | Path | None = None, progress: bool = False) -> "Run":
+        """This host's `parts` of the run a run file describes (all parts by default)."""
+        self = cls.__new__(cls)
+        spec = RunSpec.load(path)
+        self._init(spec, parts, None, log_dir, progress, spec.config)
+        self._run_file = None
+        self._hosts, self._loss = None, 0.0
+        return self
+
+    def _init(self, spec: RunSpec, parts, record, log_dir, progress, name: str) -> None:
+        self.spec = spec
+        self.config_name = name
+        self._record = str(record) if record is not None else None
+        self._parts_given = [p if isinstance(p, Part) else parse_part(p, spec.n_oscillators) for p in parts or []]
+        self._log_dir = str(log_dir) if log_dir is not None else None
+        self._progress = progress
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._monitor = None
+        self._monitor_ready = threading.Event()
+        self._result: dict[str, Any] | None = None
+        self._error: BaseException | None = None
+        self._steer = None
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def parts(self) -> list[Part]:
+        return self._parts_given or all_parts(self.spec, self._record)
+
+    @property
+    def run_id(self) -> str:
+        return self.spec.run_id
+
+    @property
+    def domain(self) -> int:
+        """The ROS domain (picked at `start()` when none was given)."""
+        return self.spec.domain
+
+    def start(self) -> "Run":
+        """Start every process of this host's parts and return at once."""
+        if self._thread is not None:
+            raise LaunchError("this run was started already: make a new Run")
+        if self._hosts is not None:
+            from .net.hosts import SimulatedHosts
+
+            SimulatedHosts(self._hosts, self._loss)  # bad values and a missing root or tool: refused here
+        elif self.spec.domain < 0:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = self.spec.discovery.range
+            self.spec.domain = _launch._free_domain()
+        if self._run_file is not None:
+            if self._run_file.exists():
+                raise RunFileError(f"{self._run_file} exists: use Run.from_run_file to take it, or remove it")
+            self.spec.write(self._run_file)
+        self._thread = threading.Thread(target=self._main, name=f"run {self.run_id}", daemon=True)
+        self._thread.start()
+        return self
+
+    def _main(self) -> None:
+        try:
+            if self._hosts is not None:
+                from .net.hosts import run_on_simulated_hosts
+
+                self._result = run_on_simulated_hosts(self.spec, self._hosts, loss=self._loss, record=self._record,
+                                                      log_dir=self._log_dir, progress=self._progress,
+                                                      stop=self._stop)
+            else:
+                self._result = _launch.run_parts(self.spec, self.parts, log_dir=self._log_dir,
+                                                 progress=self._progress, stop=self._stop,
+                                                 on_monitor=self._on_monitor)
+        except BaseException as exc:  # re-raised in the caller's thread by wait()
+            self._error = exc
+        finally:
+            self._monitor_ready.set()
+
+    def _on_monitor(self, monitor) -> None:
+        self._monitor = monitor
+        self._monitor_ready.set()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def stop(self) -> None:
+        """End the run early (the summary is of the ticks so far, with "stopped": true)."""
+        self._stop.set()
+
+    def wait(self, timeout: float | None = None) -> dict[str, Any]:
+        """Wait for the end of the run; return the summary, or raise what failed it."""
+        if self._thread is None:
+            raise LaunchError("the run was not started: call start() first")
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise TimeoutError(f"run {self.run_id} still running after {timeout} s")
+        if self._error is not None:
+            raise self._error
+        assert self._result is not None
+        return {"config": self.config_name, **self._result}
+
+    def summary(self) -> dict[str, Any]:
+        """The summary of a finished run (what `caterpillar launch --json` prints)."""
+        return self.wait()
+
+    def __enter__(self) -> "Run":
+        return self.start()
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.stop()
+        if self._thread is not None:
+            self._thread.join()
+        if self._steer is not None:
+            self._steer.close()
+            self._steer = None
+        if exc_type is None and self._error is not None:
+            raise self._error
+
+    # ------------------------------------------------------------------ following
+    def follow(self, every: float | None = None, timeout: float | None = None) -> Iterator[BodySample]:
+        """Body samples as the run goes, at most one per `every` seconds of run time
+        (default: every tick the monitor keeps), until the run ends; then it re-raises
+        what failed the run, if anything. Needs the monitor part on this host."""
+        monitor = self._wait_monitor(timeout)
+        dt = self.spec.control_dt
+        step = max(1, round(every / dt)) if every else 1
+        next_tick, x0 = 0, None
+        while True:
+            kept = monitor.samples.get(next_tick) if next_tick % monitor.every == 0 else None
+            last = monitor.last
+            if kept is not None:  # the monitor keeps every `record_dt`: exact ticks
+                tick, x, theta = next_tick, kept[0], kept[1]
+            elif last is not None and last.tick >= next_tick and (
+                    next_tick % monitor.every or last.tick > next_tick + 2 * monitor.every or not self.running):
+                tick, x, theta = int(last.tick), np.array(last.position), np.array(last.phase)
+            elif not self.running and (last is None or last.tick < next_tick):
+                if self._error is not None:
+                    raise self._error
+                return
+            else:
+                time.sleep(min(0.02, dt))
+                continue
+            if x0 is None:
+                first = monitor.samples.get(0)
+                x0 = float(np.mean(first[0])) if first is not None else float(np.mean(x))
+            yield BodySample(tick, tick * dt, np.asarray(x), np.asarray(theta), float(np.mean(x)) - x0)
+            next_tick = (tick // step + 1) * step
+
+    def _wait_monitor(self, timeout: float | None):
+        if self._thread is None:
+            raise LaunchError("the run was not started: call start() first")
+        if self._hosts is not None or not any(p.kind == "monitor" for p in self.parts):
+            raise LaunchError("follow() needs the monitor part in this process (not with hosts)")
+        self._monitor_ready.wait(timeout)
+        if self._monitor is None:
+            if self._error is not None:
+                raise self._error
+            raise TimeoutError(f"run {self.run_id}: the monitor did not start within {timeout} s")
+        return self._monitor
+
+    # ------------------------------------------------------------------ steering
+    def set_parameters(self, node: str | int, timeout: float = 20.0, **values: Any) -> None:
+        """Set live parameters of a node: a segment index or name (`omega`, `epsilon`,
+        `sigma`, `bump_phase`) or "plant" (`alpha`). Raises Refused with the node's reason."""
+        name = f"segment_{node}" if isinstance(node, int) else str(node)
+        self._steering().set_parameters(f"{NAMESPACE}/{name}", values, timeout)
+
+    def set_grip(self, mass: int, alpha: float, timeout: float = 20.0) -> float:
+        """Change one mass's alpha while running (the plant's set_grip); return the previous value."""
+        return self._steering().set_grip(int(mass), float(alpha), timeout)
+
+    def _steering(self) -> "_Steering":
+        if self._hosts is not None:
+            raise LaunchError("steering a run on simulated hosts is not supported: its nodes are in namespaces")
+        if not self.running:
+            raise LaunchError(f"run {self.run_id} is not running")
+        if self._steer is None:
+            self._steer = _Steering(self.spec.domain)
+        return self._steer
+
+
+def _override_segment(spec: RunSpec, cfg: _config.ModelConfig, k: int, values: Mapping[str, Any]) -> None:
+    """Per-segment parameters, validated as the node will validate them."""
+    from segment_controller.oscillator import OscillatorParams
+
+    key = f"{NAMESPACE}/segment_{k}"
+    if key not in spec.parameters:
+        raise LaunchError(f"invalid segment_params {{{k}: ...}}: this run has segments 0-{spec.n_oscillators - 1}")
+    params = spec.parameters[key]["ros__parameters"]
+    allowed = {"omega", "epsilon", "sigma", "L_bar", "A", "waveform", "initial_phase"}
+    bad = set(values) - allowed
+    if bad:
+        raise LaunchError(f"invalid segment_params for segment {k}: {', '.join(sorted(bad))} "
+                          f"(per-segment: {', '.join(sorted(allowed))})")
+    merged = {**params, **{n: float(v) if n != "waveform" else v for n, v in values.items()}}
+    OscillatorParams(**{n: merged[n] for n in ("omega", "epsilon", "sigma", "L_bar", "A", "waveform")})
+    params.update({n: merged[n] for n in values})
+
+
+class _Steering:
+    """A node of this process on the run's domain, for parameters and services."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(args=[], context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node(f"api_{os.getpid()}", namespace=NAMESPACE, context=self.ctx,
+                                      start_parameter_services=False)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.lock = threading.Lock()
+
+    def _until(self, predicate, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise LaunchError(f"{what}: no answer within {timeout:g} s")
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def set_parameters(self, node: str, values: Mapping[str, Any], timeout: float) -> None:
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+
+        with self.lock:
+            client = AsyncParameterClient(self.node, node)
+            self._until(client.services_are_ready, timeout, f"parameters of {node}")
+            params = [Parameter(k, value=float(v) if isinstance(v, int) and not isinstance(v, bool) else v)
+                      for k, v in values.items()]
+            fut = client.set_parameters(params)
+            self._until(fut.done, timeout, f"set parameters of {node}")
+            for p, r in zip(params, fut.result().results):
+                if not r.successful:
+                    raise Refused(f"{node} refused {p.name} = {p.value!r}: {r.reason}", r.reason)
+
+    def set_grip(self, mass: int, alpha: float, timeout: float) -> float:
+        from caterpillar_msgs.srv import SetGrip
+
+        with self.lock:
+            cli = self.node.create_client(SetGrip, f"{NAMESPACE}/set_grip")
+            self._until(cli.service_is_ready, timeout, f"{NAMESPACE}/set_grip")
+            fut = cli.call_async(SetGrip.Request(mass=mass, alpha=alpha))
+            self._until(fut.done, timeout, f"{NAMESPACE}/set_grip")
+            res = fut.result()
+            self.node.destroy_client(cli)
+            if not res.success:
+                raise Refused(f"{NAMESPACE}/plant refused set_grip mass {mass} alpha {alpha:g}: {res.message}",
+                              res.message)
+            return float(res.previous_alpha)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
