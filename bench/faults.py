@@ -3,8 +3,8 @@
 1. Re-entrainment. A converged real-time run (Model ii, N = 12, printed and rescaled
    feedback) on this host; one segment is SIGKILLed (and respawned by the launcher),
    or its phase is knocked to a random value (a "bump", the `bump_phase` parameter).
-   Recovery time: from the event until every pair lag (averaged over one period,
-   2 s) is back within 0.2 rad of its value over the 10 s before the event, and stays
+   Recovery time: from the event until every pair lag (averaged over two periods,
+   4 s) is back within 0.2 rad of its value over the 10 s before the event, and stays
    there for 10 s. Middle (5) and end (10) segments, several events each.
 2. Loss. Real-time speed and rear-to-front lag, and lockstep ticks/s, against packet
    loss on every host (3 simulated hosts; needs root and iptables).
@@ -40,6 +40,7 @@ from caterpillar_bringup.net import sysdeps
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 PERIOD = 2.0  # s, 2 pi / omega
+WINDOW = 2 * PERIOD  # lags are averaged over two periods (the lags swing within a cycle)
 TOL, HOLD = 0.2, 10.0
 
 
@@ -48,19 +49,20 @@ class Probe:
 
     def __init__(self, domain: int) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
 
         from caterpillar_msgs.msg import BodyState
         from plant_sim.node import STATE_QOS
 
         self.rclpy = rclpy
+        self.domain, self.steer = domain, None
         self.ctx = rclpy.Context()
         rclpy.init(args=[], context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("fault_probe", context=self.ctx)
         self.t: list[float] = []
         self.theta: list[np.ndarray] = []
         self.node.create_subscription(BodyState, "/caterpillar/body/state", self._on_state, STATE_QOS)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex = EventsExecutor(context=self.ctx)  # keeps up with 100 body states a second
         self.ex.add_node(self.node)
         self.lock = threading.Lock()
         self.stop = threading.Event()
@@ -81,20 +83,16 @@ class Probe:
             return np.array(self.t), np.array(self.theta)
 
     def bump(self, k: int, value: float) -> None:
-        from rclpy.parameter import Parameter
-        from rclpy.parameter_client import AsyncParameterClient
+        """Knock segment k's phase to `value` (its bump_phase parameter), from a node of its own."""
+        if self.steer is None:
+            from caterpillar_bringup.api import _Steering
 
-        client = AsyncParameterClient(self.node, f"/caterpillar/segment_{k}")
-        deadline = time.monotonic() + 10
-        while not client.services_are_ready() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        fut = client.set_parameters([Parameter("bump_phase", value=float(value))])
-        while not fut.done() and time.monotonic() < deadline:
-            time.sleep(0.02)
-        res = fut.result()
-        assert res is not None and res.results[0].successful, res
+            self.steer = _Steering(self.domain)
+        self.steer.set_parameters(f"/caterpillar/segment_{k}", {"bump_phase": float(value)}, 20.0)
 
     def close(self) -> None:
+        if self.steer is not None:
+            self.steer.close()
         self.stop.set()
         self.thread.join(timeout=2)
         self.node.destroy_node()
@@ -106,7 +104,7 @@ def smoothed_lags(t: np.ndarray, theta: np.ndarray, at: np.ndarray) -> np.ndarra
     lags = analysis.pair_lags(theta)  # (T, K-1)
     z = np.exp(1j * lags)
     c = np.vstack([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
-    lo = np.searchsorted(t, at - PERIOD)
+    lo = np.searchsorted(t, at - WINDOW)
     hi = np.searchsorted(t, at)
     n = np.maximum(hi - lo, 1)[:, None]
     return np.angle((c[hi] - c[lo]) / n)
@@ -163,9 +161,11 @@ def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, do
                     break
             t, th = probe.series()
             r = recovery_time(t, th, t_event)
-            out.append({"reading": reading, "event": kind, "segment": k, "recovery_s": r})
+            out.append({"reading": reading, "event": kind, "segment": k, "recovery_s": r, "t": t_event})
             print(f"  {reading:9s} {kind:5s} segment {k:2d}: recovered in {r:.1f} s", flush=True)
     finally:
+        t, th = probe.series()
+        np.savez(log_dir / "series.npz", t=t, theta=th, events=np.array([e.get("t", 0) for e in out]))
         probe.close()
         proc.send_signal(signal.SIGINT)
         try:
