@@ -198,6 +198,7 @@ def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: floa
     cfg = config.load(model, {"segments": n, "duration": duration, "seed": seed, **(sets or {})})
     spec = launch.describe(cfg, domain=domain, subnet=True, record=record is not None, **describe)
     with nethosts.SimulatedHosts(hosts, loss) as net:
+        nethosts.prepare(spec, net)
         layout = layout(spec) if layout else nethosts.place(spec, hosts, record)
         run_file = spec.write(tmp_path / "run.yaml")
         threads = []
@@ -421,3 +422,15 @@ def test_ctrl_c_and_a_crashed_launcher_leave_no_hosts_behind(ros_domain, tmp_pat
         while subprocess.run(["pgrep", "-f", str(log_dir)], capture_output=True).returncode == 0:
             assert time.monotonic() < deadline, "processes left behind"
             time.sleep(0.2)
+
+
+@pytest.mark.ros
+@needs_hosts()
+def test_a_run_through_the_discovery_server_equals_the_reference(ros_domain, tmp_path, leaves_nothing):
+    cfg, s = run_on_hosts(tmp_path, ros_domain, "model_iii", 6, 2.0, 3, discovery_server="auto")
+    ref = reference.simulate(cfg)
+    np.testing.assert_allclose(s["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+    assert s["hosts"][0]["parts"] == ["discovery-server", "plant"]
+    run = RunSpec.load(tmp_path / "run.yaml")
+    assert run.discovery.server == "10.77.0.1:11811"
+    assert "Server is running" in (tmp_path / "host0" / "discovery_server.log").read_text()

@@ -185,14 +185,20 @@ def run_on_simulated_hosts(spec: RunSpec, hosts: int, *, loss: float = 0.0, reco
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-hosts-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     with SimulatedHosts(hosts, loss) as net:
-        if spec.domain < 0:
-            spec.domain = pick_domain()  # the namespaces are private: nobody else is there
-        if spec.discovery.server == "auto":
-            spec.discovery.server = f"{net.addresses[0]}:11811"
-        spec.discovery.range = "SUBNET"
+        prepare(spec, net)
         layout = place(spec, hosts, record)
         run_file = spec.write(run_dir / "run.yaml")
         return run_parts_on(net, spec, layout, run_file, run_dir, progress=progress, stop=stop)
+
+
+def prepare(spec: RunSpec, net: SimulatedHosts) -> None:
+    """Fit a run description to the simulated hosts: a domain, SUBNET discovery, and the
+    Discovery Server ("auto") on the first host."""
+    if spec.domain < 0:
+        spec.domain = pick_domain()  # the namespaces are private: nobody else is there
+    if spec.discovery.server == "auto":
+        spec.discovery.server = f"{net.addresses[0]}:11811"
+    spec.discovery.range = "SUBNET"
 
 
 def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], run_file: Path, run_dir: Path,
