@@ -198,6 +198,7 @@ def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: floa
     cfg = config.load(model, {"segments": n, "duration": duration, "seed": seed, **(sets or {})})
     spec = launch.describe(cfg, domain=domain, subnet=True, record=record is not None, **describe)
     with nethosts.SimulatedHosts(hosts, loss) as net:
+        nethosts.prepare(spec, net)
         layout = layout(spec) if layout else nethosts.place(spec, hosts, record)
         run_file = spec.write(tmp_path / "run.yaml")
         threads = []
@@ -208,8 +209,7 @@ def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: floa
                 th.start()
                 threads.append(th)
         try:
-            return cfg, nethosts.run_parts_on(net, spec, layout, run_file, tmp_path, LaunchError=launch.LaunchError,
-                                              on_started=started)
+            return cfg, nethosts.run_parts_on(net, spec, layout, run_file, tmp_path, on_started=started)
         finally:
             for th in threads:
                 th.join(timeout=30)
@@ -303,9 +303,10 @@ def test_without_respawn_a_killed_segment_fails_the_run_naming_node_and_host(ros
         time.sleep(1.0)
         _kill_segment(3, tmp_path)
 
-    with pytest.raises(launch.LaunchError) as err:
+    with pytest.raises(launch.NodeFailed) as err:
         run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 60.0, 3, faults=faults, input_timeout=5.0)
     assert "host 1 (10.77.0.2; segments=0-5): node /caterpillar/segment_3 exited with status -9" in str(err.value)
+    assert (err.value.node, err.value.host, err.value.status) == ("/caterpillar/segment_3", "host 1 (10.77.0.2)", -9)
 
 
 @pytest.mark.ros
@@ -379,7 +380,7 @@ def test_losing_the_plant_host_stops_every_other_host_within_the_input_timeout(r
                     ended[i] = time.monotonic() - t_cut
             time.sleep(0.05)
 
-    with pytest.raises(launch.LaunchError):
+    with pytest.raises((launch.PlantLost, launch.InputMissing)):
         run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 120.0, 3, realtime=realtime, input_timeout=timeout,
                      faults=faults)
     for i in (1, 2):
@@ -421,3 +422,15 @@ def test_ctrl_c_and_a_crashed_launcher_leave_no_hosts_behind(ros_domain, tmp_pat
         while subprocess.run(["pgrep", "-f", str(log_dir)], capture_output=True).returncode == 0:
             assert time.monotonic() < deadline, "processes left behind"
             time.sleep(0.2)
+
+
+@pytest.mark.ros
+@needs_hosts()
+def test_a_run_through_the_discovery_server_equals_the_reference(ros_domain, tmp_path, leaves_nothing):
+    cfg, s = run_on_hosts(tmp_path, ros_domain, "model_iii", 6, 2.0, 3, discovery_server="auto")
+    ref = reference.simulate(cfg)
+    np.testing.assert_allclose(s["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+    assert s["hosts"][0]["parts"] == ["discovery-server", "plant"]
+    run = RunSpec.load(tmp_path / "run.yaml")
+    assert run.discovery.server == "10.77.0.1:11811"
+    assert "Server is running" in (tmp_path / "host0" / "discovery_server.log").read_text()
