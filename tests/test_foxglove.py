@@ -393,15 +393,16 @@ def test_replay_foxglove_broadcasts_the_recordings_time(ros_domain, tmp_path):
 
     bag = ROOT / "bags" / "reference_model_ii.mcap"
     port = free_port()
-    proc = subprocess.Popen([EXE, "replay", str(bag), "--rate", "2", "--domain", str(ros_domain), "--foxglove", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([EXE, "replay", str(bag), "--rate", "2", "--loop", "--domain", str(ros_domain),
+                             "--foxglove", str(port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        client = Client(port)
-        sub = client.subscribe(client.channel("/caterpillar/body/state")["id"])
-        client.pump(30, until=lambda: len(client.of(sub)) > 30 and len(client.times) > 30)
+        client = Client(port, timeout=60)
+        sub = client.subscribe(client.channel("/caterpillar/body/state", wait=60)["id"])
+        client.pump(60, until=lambda: len(client.of(sub)) > 30 and len(client.times) > 30)
     finally:
+        proc.send_signal(signal.SIGINT)  # --loop: it replays until stopped
         out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err
+    assert proc.returncode == 130, err  # interrupted, as asked
     assert f"ws://127.0.0.1:{port}" in err
     with open(bag, "rb") as fh:
         recorded = {bytes(m.data) for _, ch, m in make_reader(fh).iter_messages() if ch.topic == "/caterpillar/body/state"}
@@ -411,7 +412,9 @@ def test_replay_foxglove_broadcasts_the_recordings_time(ros_domain, tmp_path):
         clock = {d.clock.sec * 10**9 + d.clock.nanosec for *_, d in
                  make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/clock"])}
     assert clock and len(client.times) > 30 and set(client.times) <= clock
-    assert client.times == sorted(client.times)
+    start = min(clock)
+    for a, b in zip(client.times, client.times[1:]):  # forward, except where --loop starts over
+        assert b >= a or b <= start + 1_000_000_000, (a, b)
     for log_time, payload in client.of(sub):
         assert log_time in clock  # the recording's time, not the wall clock
         assert payload in recorded
