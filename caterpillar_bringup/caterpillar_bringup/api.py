@@ -138,6 +138,10 @@ class Run:
         self._thread: threading.Thread | None = None
         self._monitor = None
         self._monitor_ready = threading.Event()
+        # set when the run's thread is done. Waited on instead of Thread.join: a join that
+        # KeyboardInterrupt interrupts can make the next join return at once on CPython 3.11
+        # (gh-90882), and the process would then exit under the run's clean-up.
+        self._done = threading.Event()
         self._result: dict[str, Any] | None = None
         self._error: BaseException | None = None
         self._steer = None
@@ -191,6 +195,7 @@ class Run:
             self._error = exc
         finally:
             self._monitor_ready.set()
+            self._done.set()
 
     def _on_monitor(self, monitor) -> None:
         self._monitor = monitor
@@ -198,7 +203,14 @@ class Run:
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._thread is not None and not self._done.is_set()
+
+    def _wait_done(self, timeout: float | None) -> bool:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._done.wait(0.2):
+            if deadline is not None and time.monotonic() > deadline:
+                return False
+        return True
 
     def stop(self) -> None:
         """End the run early (the summary is of the ticks so far, with "stopped": true)."""
@@ -208,8 +220,7 @@ class Run:
         """Wait for the end of the run; return the summary, or raise what failed it."""
         if self._thread is None:
             raise LaunchError("the run was not started: call start() first")
-        self._thread.join(timeout)
-        if self._thread.is_alive():
+        if not self._wait_done(timeout):
             raise TimeoutError(f"run {self.run_id} still running after {timeout} s")
         if self._error is not None:
             raise self._error
@@ -226,7 +237,7 @@ class Run:
     def __exit__(self, exc_type, exc, tb) -> None:
         self.stop()
         if self._thread is not None:
-            self._thread.join()
+            self._wait_done(None)  # every process stopped, every namespace removed
         if self._steer is not None:
             self._steer.close()
             self._steer = None
