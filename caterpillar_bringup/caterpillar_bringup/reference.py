@@ -29,6 +29,7 @@ import numpy as np
 from plant_sim import chain
 from segment_controller import oscillator as osc
 
+from . import kernel
 from .config import ModelConfig
 
 _SAME = ("segments", "dt", "control_dt", "integrator", "waveform", "shear_source")
@@ -67,7 +68,7 @@ def _stack(values: Sequence[float]) -> np.ndarray | float:
 
 
 def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | None = None,
-             record_dt: float = 0.1, progress: bool = False) -> Trajectory:
+             record_dt: float = 0.1, progress: bool = False, threads: int | None = None) -> Trajectory:
     """Run one config or a batch and return the sampled trajectory.
 
     duration defaults to each config's own (they must agree in a batch);
@@ -93,8 +94,6 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
     op = SimpleNamespace(**{name: _stack([getattr(c.oscillator_params(), name) for c in cfgs])
                             for name in ("omega", "epsilon", "sigma", "L_bar", "A")},
                          waveform=c0.waveform)
-    body = {name: _stack([getattr(c, name) for c in cfgs]) for name in ("m", "k", "c")}
-    kernel = chain.ChainKernel(c0.segments, dt=c0.dt, integrator=c0.integrator, **body)
     alpha = np.array([c.alphas() for c in cfgs])
     theta = np.array([initial_phases(c) for c in cfgs])
     state = chain.at_rest(osc.resting_length(theta, op))
@@ -104,22 +103,38 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
     xs = np.empty((R, n_samples, N))
     ths = np.empty((R, n_samples, N - 1))
     xs[:, 0], ths[:, 0] = state.x, theta
+
+    # The ticks run in the compiled loop (kernel.py) on (N, R) arrays, in chunks for the progress bar.
+    def column(values):
+        return np.array([float(val) for val in values])
+
+    m, k, c = (column(getattr(cf, name) for cf in cfgs) for name in ("m", "k", "c"))
+    ops = [cf.oscillator_params() for cf in cfgs]
+    par = [column(getattr(o, name) for o in ops) for name in ("omega", "epsilon", "sigma", "L_bar", "A")]
+    x, v, th = (np.ascontiguousarray(a.T) for a in (state.x, state.v, theta))
+    alpha_t = np.ascontiguousarray(alpha.T)
+    args = (alpha_t, k / m, c / m, alpha_t / m, *par,
+            kernel.WAVEFORM[c0.waveform], kernel.SHEAR_SOURCE[c0.shear_source], kernel.INTEGRATOR[c0.integrator],
+            float(c0.dt), int(c0.substeps), float(c0.control_dt))
+    bounds = _blocks(R, threads)
+    chunk = 1000 if progress else max(n_ticks, 1)
     bar = _progress(n_ticks, c0.control_dt, progress)
-    for n in range(n_ticks):
-        L = osc.resting_length(theta, op)
-        s = chain.segment_shear(chain.shear(state.x, state.v, alpha), c0.shear_source)
-        theta_next = osc.step_chain(theta, s, c0.control_dt, op)
-        state = kernel.advance(state, L, alpha, c0.substeps)
-        theta = theta_next
-        if (n + 1) % every == 0:
-            j = (n + 1) // every
-            xs[:, j], ths[:, j] = state.x, theta
-        if bar is not None and (n + 1) % 100 == 0:
-            bar.update(100)
+    for n0 in range(0, n_ticks, chunk):
+        todo = min(chunk, n_ticks - n0)
+        kernel.run_blocks(x, v, th, *args, todo, every, n0, xs, ths, bounds)
+        if bar is not None:
+            bar.update(todo)
     if bar is not None:
         bar.close()
     t = np.arange(n_samples) * every * c0.control_dt
-    return Trajectory(cfgs, t, xs, ths, alpha, state.x, state.v, theta)
+    return Trajectory(cfgs, t, xs, ths, alpha, np.ascontiguousarray(x.T), np.ascontiguousarray(v.T),
+                      np.ascontiguousarray(th.T))
+
+
+def _blocks(runs: int, threads: int | None) -> np.ndarray:
+    """Cut R runs into one contiguous block per thread (at most one block per run)."""
+    n = max(1, min(runs, threads if threads else kernel.default_threads()))
+    return np.linspace(0, runs, n + 1).round().astype(np.int64)
 
 
 def _progress(n_ticks: int, control_dt: float, enabled: bool):

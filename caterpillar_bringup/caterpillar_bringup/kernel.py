@@ -1,0 +1,240 @@
+"""The reference integrator's compiled loop: every control tick of a batch of runs in one call.
+
+This is `reference.simulate`'s schedule (see there) written out element by
+element and compiled with numba, so that a tick costs arithmetic rather than
+numpy's per-call overhead. Per control tick, for every run and segment:
+
+    L_k     = L(theta_k)                                   eq. 2.2 / 3.1
+    s_i     = alpha_i l~_i x'_i, fed to segment k by source eq. 2.4, 2.5, 2.7
+    theta_k <- theta_k + control_dt theta'_k  (mod 2 pi)    eq. 2.6, explicit Euler
+    x, x'   <- `substeps` RK4 (or semi-implicit Euler) steps of eq. 2.1-2.5 with L held
+
+The chain is a path graph, so the forces are neighbour differences: per mass
+and per RK4 stage, l = x_{k+1} - x_k, F_k = (k/m)(l_k - L_k) + (c/m) l'_k,
+x''_i = F_i - F_{i-1} - (alpha_i/m) l~_i x'_i (12 floating-point operations).
+
+Layout: state arrays are (N, R), the run axis innermost, so each loop over runs
+is a contiguous loop that the compiler turns into SIMD instructions over runs.
+Runs are independent, so a batch is cut into blocks of runs that run on
+separate threads (`threads`); a run's numbers do not depend on the cut.
+
+The operations and their order are those of `plant_sim.chain.advance` and
+`segment_controller.oscillator.step_chain`, except that k, c and alpha are
+divided by m once instead of dividing the net force by m at every stage, and
+that sin and cos come from the C library rather than numpy's own: the results
+differ from the literal transcription in the last bits (the tests hold the two
+to 1e-12). No fast-math: the compiler may not reorder the arithmetic.
+
+Pure numerics (numpy + numba), no ROS. Compiled code is cached next to this file.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+WAVEFORM = {"cosine": 0, "robot": 1}
+SHEAR_SOURCE = {"rear": 0, "front": 1, "mean": 2}
+INTEGRATOR = {"rk4": 0, "semi_implicit_euler": 1}
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+@_jit
+def _acceleration(x, v, L, km, cm, g, l, F, a):
+    """a = x'' of eq. 2.1 for state (x, v) of shape (N, R); l, F are (N-1, R) scratch."""
+    N, R = x.shape
+    for k in range(N - 1):
+        x0, x1, v0, v1, Lk, lk, Fk = x[k], x[k + 1], v[k], v[k + 1], L[k], l[k], F[k]
+        for r in range(R):
+            d = x1[r] - x0[r]
+            lk[r] = d
+            Fk[r] = km[r] * (d - Lk[r]) + cm[r] * (v1[r] - v0[r])
+    a0, F0, l0, v0, g0 = a[0], F[0], l[0], v[0], g[0]
+    for r in range(R):
+        a0[r] = F0[r] - g0[r] * l0[r] * v0[r]
+    for i in range(1, N - 1):
+        ai, Fi, Fp, li, lp, vi, gi = a[i], F[i], F[i - 1], l[i], l[i - 1], v[i], g[i]
+        for r in range(R):
+            ai[r] = (Fi[r] - Fp[r]) - gi[r] * (0.5 * (lp[r] + li[r])) * vi[r]
+    an, Fn, ln, vn, gn = a[N - 1], F[N - 2], l[N - 2], v[N - 1], g[N - 1]
+    for r in range(R):
+        an[r] = -Fn[r] - gn[r] * ln[r] * vn[r]
+
+
+@_jit
+def _rk4(x, v, L, km, cm, g, h, steps, xs, vs, sx, sv, l, F, a):
+    """`steps` classical RK4 steps, in place on x, v (same sums, in the same order, as chain.advance)."""
+    N, R = x.shape
+    hh, h6 = 0.5 * h, h / 6.0
+    for _ in range(steps):
+        _acceleration(x, v, L, km, cm, g, l, F, a)  # a1 at (x, v)
+        for i in range(N):
+            xi, vi, ai, xsi, vsi, sxi, svi = x[i], v[i], a[i], xs[i], vs[i], sx[i], sv[i]
+            for r in range(R):
+                xsi[r] = xi[r] + hh * vi[r]  # x2
+                vsi[r] = vi[r] + hh * ai[r]  # v2
+                sxi[r] = vi[r]
+                svi[r] = ai[r]
+        _acceleration(xs, vs, L, km, cm, g, l, F, a)  # a2
+        for i in range(N):
+            xi, vi, ai, xsi, vsi, sxi, svi = x[i], v[i], a[i], xs[i], vs[i], sx[i], sv[i]
+            for r in range(R):
+                w = vsi[r]
+                sxi[r] = sxi[r] + 2.0 * w
+                svi[r] = svi[r] + 2.0 * ai[r]
+                xsi[r] = xi[r] + hh * w  # x3
+                vsi[r] = vi[r] + hh * ai[r]  # v3
+        _acceleration(xs, vs, L, km, cm, g, l, F, a)  # a3
+        for i in range(N):
+            xi, vi, ai, xsi, vsi, sxi, svi = x[i], v[i], a[i], xs[i], vs[i], sx[i], sv[i]
+            for r in range(R):
+                w = vsi[r]
+                sxi[r] = sxi[r] + 2.0 * w
+                svi[r] = svi[r] + 2.0 * ai[r]
+                xsi[r] = xi[r] + h * w  # x4
+                vsi[r] = vi[r] + h * ai[r]  # v4
+        _acceleration(xs, vs, L, km, cm, g, l, F, a)  # a4
+        for i in range(N):
+            xi, vi, ai, vsi, sxi, svi = x[i], v[i], a[i], vs[i], sx[i], sv[i]
+            for r in range(R):
+                xi[r] = xi[r] + h6 * (sxi[r] + vsi[r])
+                vi[r] = vi[r] + h6 * (svi[r] + ai[r])
+
+
+@_jit
+def _semi_implicit_euler(x, v, L, km, cm, g, h, steps, l, F, a):
+    N, R = x.shape
+    for _ in range(steps):
+        _acceleration(x, v, L, km, cm, g, l, F, a)
+        for i in range(N):
+            xi, vi, ai = x[i], v[i], a[i]
+            for r in range(R):
+                vi[r] = vi[r] + h * ai[r]
+                xi[r] = xi[r] + h * vi[r]
+
+
+@_jit
+def _resting_length(theta, L_bar, A, waveform, out):
+    K, R = theta.shape
+    for k in range(K):
+        th, o = theta[k], out[k]
+        for r in range(R):
+            if waveform == 0:
+                o[r] = L_bar[r] * (1.0 + A[r] * (math.cos(th[r]) - 1.0))
+            elif np.mod(th[r], TWO_PI) < math.pi:
+                o[r] = L_bar[r] * (1.0 + A[r] * (math.cos(2.0 * th[r]) - 1.0))
+            else:
+                o[r] = L_bar[r]
+
+
+@_jit
+def _segment_shear(x, v, alpha, source, out):
+    """The shear each segment senses (chain.segment_shear of chain.shear), shape (N-1, R)."""
+    N, R = x.shape
+    for k in range(N - 1):
+        o = out[k]
+        for r in range(R):
+            rear = alpha[k, r] * _mean_adjacent(x, k, r) * v[k, r]
+            if source == 0:
+                o[r] = rear
+            else:
+                front = alpha[k + 1, r] * _mean_adjacent(x, k + 1, r) * v[k + 1, r]
+                o[r] = front if source == 1 else 0.5 * (rear + front)
+
+
+@_jit
+def _mean_adjacent(x, i, r):
+    """l~_i of eq. 2.5 for run r."""
+    N = x.shape[0]
+    if i == 0:
+        return x[1, r] - x[0, r]
+    if i == N - 1:
+        return x[N - 1, r] - x[N - 2, r]
+    return 0.5 * ((x[i, r] - x[i - 1, r]) + (x[i + 1, r] - x[i, r]))
+
+
+@_jit
+def _oscillators(theta, s, dt, omega, epsilon, sigma, L_bar, A, waveform, out):
+    """oscillator.step_chain: one explicit Euler step of eq. 2.6 for every oscillator."""
+    K, R = theta.shape
+    for k in range(K):
+        for r in range(R):
+            th = theta[k, r]
+            rear = math.sin(theta[k - 1, r] - th) if k > 0 else 0.0
+            front = math.sin(theta[k + 1, r] - th) if k < K - 1 else 0.0
+            if waveform == 0:
+                slope = -L_bar[r] * A[r] * math.sin(th)
+            elif np.mod(th, TWO_PI) < math.pi:
+                slope = -2.0 * L_bar[r] * A[r] * math.sin(2.0 * th)
+            else:
+                slope = 0.0
+            rate = omega[r] + epsilon[r] * (rear + front) + -sigma[r] * s[k, r] * slope
+            out[k, r] = np.mod(th + dt * rate, TWO_PI)
+
+
+@_jit
+def _run_block(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
+               waveform, source, integrator, h, substeps, control_dt, n_ticks, every, tick0,
+               xs_out, ths_out, r_offset):
+    N, R = x.shape
+    K = N - 1
+    L = np.empty((K, R))
+    s = np.empty((K, R))
+    th_next = np.empty((K, R))
+    xs, vs, sx, sv, a = np.empty((N, R)), np.empty((N, R)), np.empty((N, R)), np.empty((N, R)), np.empty((N, R))
+    l, F = np.empty((K, R)), np.empty((K, R))
+    for n in range(tick0, tick0 + n_ticks):
+        _resting_length(theta, L_bar, A, waveform, L)
+        _segment_shear(x, v, alpha, source, s)
+        _oscillators(theta, s, control_dt, omega, epsilon, sigma, L_bar, A, waveform, th_next)
+        if integrator == 0:
+            _rk4(x, v, L, km, cm, g, h, substeps, xs, vs, sx, sv, l, F, a)
+        else:
+            _semi_implicit_euler(x, v, L, km, cm, g, h, substeps, l, F, a)
+        theta[:, :] = th_next
+        if (n + 1) % every == 0:
+            j = (n + 1) // every
+            for r in range(R):
+                for i in range(N):
+                    xs_out[r_offset + r, j, i] = x[i, r]
+                for k in range(K):
+                    ths_out[r_offset + r, j, k] = theta[k, r]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+def _run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
+                waveform, source, integrator, h, substeps, control_dt, n_ticks, every, tick0,
+                xs_out, ths_out, bounds):
+    for b in numba.prange(len(bounds) - 1):
+        r0, r1 = bounds[b], bounds[b + 1]
+        xb, vb, tb = x[:, r0:r1].copy(), v[:, r0:r1].copy(), theta[:, r0:r1].copy()
+        _run_block(xb, vb, tb, alpha[:, r0:r1].copy(), km[r0:r1].copy(), cm[r0:r1].copy(),
+                   g[:, r0:r1].copy(), omega[r0:r1].copy(), epsilon[r0:r1].copy(), sigma[r0:r1].copy(),
+                   L_bar[r0:r1].copy(), A[r0:r1].copy(), waveform, source, integrator, h, substeps,
+                   control_dt, n_ticks, every, tick0, xs_out, ths_out, r0)
+        x[:, r0:r1] = xb
+        v[:, r0:r1] = vb
+        theta[:, r0:r1] = tb
+
+
+def default_threads() -> int:
+    """numba's thread count (NUMBA_NUM_THREADS, else the number of cores)."""
+    return numba.get_num_threads()
+
+
+def run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
+               waveform: int, source: int, integrator: int, h: float, substeps: int, control_dt: float,
+               n_ticks: int, every: int, tick0: int, xs_out, ths_out, bounds) -> None:
+    """Advance ticks tick0 .. tick0 + n_ticks - 1 in place on x, v (N, R) and theta (N-1, R).
+
+    After tick n (counted from the start of the run) with (n + 1) % every == 0 the
+    state is written to xs_out[:, (n + 1) // every] (R, S, N) and ths_out (R, S, N-1).
+    Runs bounds[b]:bounds[b+1] form block b; blocks run in parallel.
+    """
+    _run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
+                waveform, source, integrator, h, substeps, control_dt, n_ticks, every, tick0,
+                xs_out, ths_out, bounds)
