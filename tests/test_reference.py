@@ -9,7 +9,27 @@ import sys
 import numpy as np
 import pytest
 
-from caterpillar_bringup import analysis, config, reference
+from caterpillar_bringup import analysis, config, kernel, reference
+from plant_sim import chain
+from segment_controller import oscillator as osc
+
+
+def literal_run(cfg, duration, record_every=None):
+    """The schedule of reference.simulate written with the literal cores, one run, one numpy call per step:
+    chain.advance (eq. 2.1-2.5 as printed) and oscillator.step_chain (eq. 2.6). The oracle of the compiled loop."""
+    p, op = cfg.chain_params(), cfg.oscillator_params()
+    theta = reference.initial_phases(cfg)
+    state = chain.at_rest(osc.resting_length(theta, op))
+    samples = [(state.x, theta)]
+    for n in range(round(duration / cfg.control_dt)):
+        L = osc.resting_length(theta, op)
+        s = chain.segment_shear(chain.shear(state.x, state.v, p.alpha), cfg.shear_source)
+        theta_next = osc.step_chain(theta, s, cfg.control_dt, op)
+        state = chain.advance(state, L, p, cfg.substeps)
+        theta = theta_next
+        if record_every and (n + 1) % record_every == 0:
+            samples.append((state.x, theta))
+    return state, theta, samples
 
 
 def test_deterministic_for_a_seed_and_different_across_seeds():
@@ -29,6 +49,70 @@ def test_a_batch_equals_its_runs_alone():
         alone = reference.simulate(cfg)
         np.testing.assert_allclose(batch.final_x[r], alone.final_x[0], rtol=0, atol=1e-12)
         np.testing.assert_allclose(batch.final_theta[r], alone.final_theta[0], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name,overrides", [
+    ("model_ii", {}),
+    ("model_iii", {"feedback": "rescaled", "p": 3.0}),
+    ("model_i", {"integrator": "semi_implicit_euler"}),
+    ("robot_inching", {}),  # eq. 3.1, N = 5
+    ("robot_crawling", {"shear_source": "front", "sigma": 2.0}),
+    ("model_ii", {"shear_source": "mean", "segments": 7, "m": 0.5, "k": 80.0, "c": 0.5}),
+    ("model_i", {"segments": 2, "initial_phase": "zero"}),  # one oscillator: no neighbours at all
+    ("model_iii", {"control_dt": 0.001}),  # a control tick of one physics step
+])
+def test_the_compiled_loop_equals_the_literal_equations(name, overrides):
+    cfg = config.load(name, {"duration": 3.0, **overrides})
+    state, theta, _ = literal_run(cfg, 3.0)
+    fast = reference.simulate(cfg)
+    assert np.max(np.abs(state.x - state.x[0])) > 0.1  # the body moved: the comparison is not of a resting chain
+    np.testing.assert_allclose(fast.final_x[0], state.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.final_v[0], state.v, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(fast.final_theta[0], theta, rtol=0, atol=1e-12)
+
+
+def test_the_samples_are_the_state_after_their_tick():
+    cfg = config.load("model_ii", {"duration": 1.0, "seed": 5})
+    fast = reference.simulate(cfg, record_dt=0.25)
+    _, _, samples = literal_run(cfg, 1.0, record_every=25)
+    np.testing.assert_allclose(fast.t, [0.0, 0.25, 0.5, 0.75, 1.0])
+    assert fast.x.shape == (1, 5, 12) and fast.theta.shape == (1, 5, 11)
+    for j, (x, th) in enumerate(samples):
+        np.testing.assert_allclose(fast.x[0, j], x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.theta[0, j], th, rtol=0, atol=1e-12)
+
+
+def test_threads_chunks_and_batch_order_do_not_change_a_run():
+    # A run's numbers are its own: the same bits on one thread or several, in one call or in
+    # progress-bar chunks, and wherever it sits in the batch.
+    cfgs = [config.load(m, {"duration": 12.0, "seed": s, "p": p})
+            for m, s, p in (("model_i", 0, 10.0), ("model_ii", 1, 2.0), ("model_iii", 2, 0.5), ("model_ii", 3, 10.0), ("model_i", 4, 1.0))]
+    one = reference.simulate(cfgs, threads=1)
+    for other in (reference.simulate(cfgs, threads=2), reference.simulate(cfgs, threads=5),
+                  reference.simulate(cfgs, threads=1, progress=True)):  # 1,000-tick chunks
+        np.testing.assert_array_equal(other.x, one.x)
+        np.testing.assert_array_equal(other.final_v, one.final_v)
+        np.testing.assert_array_equal(other.theta, one.theta)
+    reordered = reference.simulate(cfgs[::-1], threads=2)
+    np.testing.assert_array_equal(reordered.x[::-1], one.x)
+    np.testing.assert_array_equal(reordered.final_theta[::-1], one.final_theta)
+
+
+def test_the_compiled_force_is_eq_2_1():
+    # One evaluation of the compiled right-hand side against chain.acceleration (literal eq. 2.1-2.5),
+    # on random states of a batch with different parameters per run.
+    rng = np.random.default_rng(11)
+    R, N = 9, 12
+    x = np.cumsum(rng.uniform(0.2, 0.6, (R, N)), axis=-1)
+    v = rng.normal(0, 0.5, (R, N))
+    L = rng.uniform(0.3, 0.5, (R, N - 1))
+    alpha = rng.uniform(0, 10, (R, N)) * (rng.random((R, N)) < 0.6)
+    m, k, c = rng.uniform(0.1, 1.0, R), rng.uniform(50, 150, R), rng.uniform(0, 2, R)
+    expected = chain.acceleration(x, v, L, alpha, m[:, None], k[:, None], c[:, None])
+    a = np.empty((N, R))
+    kernel._acceleration(x.T.copy(), v.T.copy(), L.T.copy(), k / m, c / m, (alpha / m[:, None]).T.copy(),
+                         np.empty((N - 1, R)), np.empty((N - 1, R)), a)
+    np.testing.assert_allclose(a.T, expected, rtol=1e-13, atol=1e-11)
 
 
 def test_control_tick_equal_to_physics_step_is_a_special_case():

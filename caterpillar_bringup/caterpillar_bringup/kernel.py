@@ -31,6 +31,8 @@ Pure numerics (numpy + numba), no ROS. Compiled code is cached next to this file
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -118,20 +120,6 @@ def _semi_implicit_euler(x, v, L, km, cm, g, h, steps, l, F, a):
 
 
 @_jit
-def _resting_length(theta, L_bar, A, waveform, out):
-    K, R = theta.shape
-    for k in range(K):
-        th, o = theta[k], out[k]
-        for r in range(R):
-            if waveform == 0:
-                o[r] = L_bar[r] * (1.0 + A[r] * (math.cos(th[r]) - 1.0))
-            elif np.mod(th[r], TWO_PI) < math.pi:
-                o[r] = L_bar[r] * (1.0 + A[r] * (math.cos(2.0 * th[r]) - 1.0))
-            else:
-                o[r] = L_bar[r]
-
-
-@_jit
 def _segment_shear(x, v, alpha, source, out):
     """The shear each segment senses (chain.segment_shear of chain.shear), shape (N-1, R)."""
     N, R = x.shape
@@ -158,22 +146,35 @@ def _mean_adjacent(x, i, r):
 
 
 @_jit
-def _oscillators(theta, s, dt, omega, epsilon, sigma, L_bar, A, waveform, out):
-    """oscillator.step_chain: one explicit Euler step of eq. 2.6 for every oscillator."""
+def _oscillators(theta, s, dt, omega, epsilon, sigma, L_bar, A, waveform, L, diff, out):
+    """L(theta) (eq. 2.2 / 3.1) into L, and oscillator.step_chain (eq. 2.6, explicit Euler) into out.
+
+    diff is (K, R) scratch: diff[k] = sin(theta_{k+1} - theta_k), which is also
+    -sin(theta_k - theta_{k+1}), the rear term of oscillator k+1 (sin is odd and
+    so is the difference, exactly), so each pair costs one sine.
+    """
     K, R = theta.shape
-    for k in range(K):
+    for k in range(K - 1):
+        t0, t1, d = theta[k], theta[k + 1], diff[k]
         for r in range(R):
-            th = theta[k, r]
-            rear = math.sin(theta[k - 1, r] - th) if k > 0 else 0.0
-            front = math.sin(theta[k + 1, r] - th) if k < K - 1 else 0.0
+            d[r] = math.sin(t1[r] - t0[r])
+    for k in range(K):
+        th, o, Lk, sk = theta[k], out[k], L[k], s[k]
+        for r in range(R):
+            t = th[r]
             if waveform == 0:
-                slope = -L_bar[r] * A[r] * math.sin(th)
-            elif np.mod(th, TWO_PI) < math.pi:
-                slope = -2.0 * L_bar[r] * A[r] * math.sin(2.0 * th)
+                Lk[r] = L_bar[r] * (1.0 + A[r] * (math.cos(t) - 1.0))
+                slope = -L_bar[r] * A[r] * math.sin(t)
+            elif np.mod(t, TWO_PI) < math.pi:
+                Lk[r] = L_bar[r] * (1.0 + A[r] * (math.cos(2.0 * t) - 1.0))
+                slope = -2.0 * L_bar[r] * A[r] * math.sin(2.0 * t)
             else:
+                Lk[r] = L_bar[r]
                 slope = 0.0
-            rate = omega[r] + epsilon[r] * (rear + front) + -sigma[r] * s[k, r] * slope
-            out[k, r] = np.mod(th + dt * rate, TWO_PI)
+            rear = -diff[k - 1, r] if k > 0 else 0.0
+            front = diff[k, r] if k < K - 1 else 0.0
+            rate = omega[r] + epsilon[r] * (rear + front) + -sigma[r] * sk[r] * slope
+            o[r] = np.mod(t + dt * rate, TWO_PI)
 
 
 @_jit
@@ -184,13 +185,13 @@ def _run_block(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
     K = N - 1
     L = np.empty((K, R))
     s = np.empty((K, R))
+    diff = np.empty((K, R))
     th_next = np.empty((K, R))
     xs, vs, sx, sv, a = np.empty((N, R)), np.empty((N, R)), np.empty((N, R)), np.empty((N, R)), np.empty((N, R))
     l, F = np.empty((K, R)), np.empty((K, R))
     for n in range(tick0, tick0 + n_ticks):
-        _resting_length(theta, L_bar, A, waveform, L)
         _segment_shear(x, v, alpha, source, s)
-        _oscillators(theta, s, control_dt, omega, epsilon, sigma, L_bar, A, waveform, th_next)
+        _oscillators(theta, s, control_dt, omega, epsilon, sigma, L_bar, A, waveform, L, diff, th_next)
         if integrator == 0:
             _rk4(x, v, L, km, cm, g, h, substeps, xs, vs, sx, sv, l, F, a)
         else:
@@ -205,25 +206,10 @@ def _run_block(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
                     ths_out[r_offset + r, j, k] = theta[k, r]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
-def _run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
-                waveform, source, integrator, h, substeps, control_dt, n_ticks, every, tick0,
-                xs_out, ths_out, bounds):
-    for b in numba.prange(len(bounds) - 1):
-        r0, r1 = bounds[b], bounds[b + 1]
-        xb, vb, tb = x[:, r0:r1].copy(), v[:, r0:r1].copy(), theta[:, r0:r1].copy()
-        _run_block(xb, vb, tb, alpha[:, r0:r1].copy(), km[r0:r1].copy(), cm[r0:r1].copy(),
-                   g[:, r0:r1].copy(), omega[r0:r1].copy(), epsilon[r0:r1].copy(), sigma[r0:r1].copy(),
-                   L_bar[r0:r1].copy(), A[r0:r1].copy(), waveform, source, integrator, h, substeps,
-                   control_dt, n_ticks, every, tick0, xs_out, ths_out, r0)
-        x[:, r0:r1] = xb
-        v[:, r0:r1] = vb
-        theta[:, r0:r1] = tb
-
-
 def default_threads() -> int:
-    """numba's thread count (NUMBA_NUM_THREADS, else the number of cores)."""
-    return numba.get_num_threads()
+    """Threads for a batch: CATERPILLAR_THREADS if set, else the number of cores this process may use."""
+    value = os.environ.get("CATERPILLAR_THREADS")
+    return max(1, int(value)) if value else max(1, len(os.sched_getaffinity(0)))
 
 
 def run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
@@ -233,8 +219,22 @@ def run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
 
     After tick n (counted from the start of the run) with (n + 1) % every == 0 the
     state is written to xs_out[:, (n + 1) // every] (R, S, N) and ths_out (R, S, N-1).
-    Runs bounds[b]:bounds[b+1] form block b; blocks run in parallel.
+    Runs bounds[b]:bounds[b+1] form block b; the blocks run on threads of their own
+    (the compiled loop releases the GIL), each on contiguous copies of its columns.
     """
-    _run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
-                waveform, source, integrator, h, substeps, control_dt, n_ticks, every, tick0,
-                xs_out, ths_out, bounds)
+    per_run = (km, cm, omega, epsilon, sigma, L_bar, A)
+    scalars = (waveform, source, integrator, h, substeps, control_dt, n_ticks, every, tick0)
+
+    def block(r0: int, r1: int) -> None:
+        cols = [np.ascontiguousarray(a[:, r0:r1]) for a in (x, v, theta, alpha, g)]
+        _run_block(*cols[:4], *(np.ascontiguousarray(p[r0:r1]) for p in per_run[:2]), cols[4],
+                   *(np.ascontiguousarray(p[r0:r1]) for p in per_run[2:]), *scalars, xs_out, ths_out, r0)
+        x[:, r0:r1], v[:, r0:r1], theta[:, r0:r1] = cols[0], cols[1], cols[2]
+
+    pairs = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+    if len(pairs) == 1:
+        block(*pairs[0])
+        return
+    with ThreadPoolExecutor(len(pairs)) as pool:
+        for f in [pool.submit(block, r0, r1) for r0, r1 in pairs]:
+            f.result()

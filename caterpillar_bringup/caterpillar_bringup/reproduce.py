@@ -11,6 +11,7 @@ the scale scan shows where that number comes from.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -50,6 +51,16 @@ QUICK = Plan(duration=60.0, sweep_duration=40.0, robot_duration=40.0, seeds=1,
              p_values=(10.0, 1.0, 0.1), scales=(1.0, 5.0, 10.0), record_dt=0.1)
 
 
+@functools.lru_cache(maxsize=None)
+def _base(name: str) -> config.ModelConfig:
+    return config.load(name)
+
+
+def _load(name: str, overrides: dict[str, Any]) -> config.ModelConfig:
+    """config.load(name, overrides), reading each config file once (a run needs about 200 configs)."""
+    return config.from_mapping(overrides, base=_base(name))
+
+
 def readings() -> dict[str, dict[str, Any]]:
     return {"printed": {"feedback": "printed"},
             "rescaled": {"feedback": "rescaled", "feedback_scale": config.RESCALED_FEEDBACK_SCALE}}
@@ -87,7 +98,7 @@ def _aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def run_models(plan: Plan, reading: dict[str, Any], progress: bool):
-    cfgs = [config.load(m, {**reading, "seed": s, "duration": plan.duration})
+    cfgs = [_load(m, {**reading, "seed": s, "duration": plan.duration})
             for m in MODELS for s in range(plan.seeds)]
     traj = reference.simulate(cfgs, record_dt=plan.record_dt, progress=progress)
     runs = _summaries(traj)
@@ -96,7 +107,7 @@ def run_models(plan: Plan, reading: dict[str, Any], progress: bool):
 
 
 def run_sweep(plan: Plan, reading: dict[str, Any], progress: bool) -> dict[str, list[dict[str, Any]]]:
-    cfgs = [config.load(m, {**reading, "p": p, "seed": s, "duration": plan.sweep_duration})
+    cfgs = [_load(m, {**reading, "p": p, "seed": s, "duration": plan.sweep_duration})
             for m in MODELS for p in plan.p_values for s in range(plan.seeds)]
     traj = reference.simulate(cfgs, record_dt=1.0, progress=progress)
     runs = _summaries(traj)
@@ -113,7 +124,7 @@ def run_sweep(plan: Plan, reading: dict[str, Any], progress: bool) -> dict[str, 
 
 
 def run_scale_scan(plan: Plan, progress: bool) -> dict[str, list[dict[str, Any]]]:
-    cfgs = [config.load(m, {"feedback": "rescaled", "feedback_scale": sc, "duration": plan.sweep_duration})
+    cfgs = [_load(m, {"feedback": "rescaled", "feedback_scale": sc, "duration": plan.sweep_duration})
             for m in MODELS for sc in plan.scales]
     traj = reference.simulate(cfgs, record_dt=1.0, progress=progress)
     runs = _summaries(traj)
@@ -125,7 +136,7 @@ def run_scale_scan(plan: Plan, progress: bool) -> dict[str, list[dict[str, Any]]
 
 def run_robot(plan: Plan, reading: dict[str, Any], progress: bool):
     names = ("robot_crawling", "robot_inching")
-    cfgs = [config.load(n, {**reading, "seed": s, "duration": plan.robot_duration})
+    cfgs = [_load(n, {**reading, "seed": s, "duration": plan.robot_duration})
             for n in names for s in range(plan.seeds)]
     traj = reference.simulate(cfgs, record_dt=plan.record_dt, progress=progress)
     runs = _summaries(traj)
