@@ -11,12 +11,13 @@ numpy's per-call overhead. Per control tick, for every run and segment:
 
 The chain is a path graph, so the forces are neighbour differences: per mass
 and per RK4 stage, l = x_{k+1} - x_k, F_k = (k/m)(l_k - L_k) + (c/m) l'_k,
-x''_i = F_i - F_{i-1} - (alpha_i/m) l~_i x'_i (12 floating-point operations).
+x''_i = F_i - F_{i-1} - (alpha_i/m) l~_i x'_i: 12 floating-point operations per
+mass and force evaluation, about 70 per mass and RK4 step with the stage updates.
 
 Layout: state arrays are (N, R), the run axis innermost, so each loop over runs
 is a contiguous loop that the compiler turns into SIMD instructions over runs.
 Runs are independent, so a batch is cut into blocks of runs that run on
-separate threads (`threads`); a run's numbers do not depend on the cut.
+threads of their own (`run_blocks`); a run's numbers do not depend on the cut.
 
 The operations and their order are those of `plant_sim.chain.advance` and
 `segment_controller.oscillator.step_chain`, except that k, c and alpha are
@@ -25,7 +26,9 @@ that sin and cos come from the C library rather than numpy's own: the results
 differ from the literal transcription in the last bits (the tests hold the two
 to 1e-12). No fast-math: the compiler may not reorder the arithmetic.
 
-Pure numerics (numpy + numba), no ROS. Compiled code is cached next to this file.
+Pure numerics (numpy + numba), no ROS. The first call compiles the loop (about
+15-25 s here); numba caches the machine code in __pycache__ next to this file,
+so later processes load it in well under a second.
 """
 
 from __future__ import annotations

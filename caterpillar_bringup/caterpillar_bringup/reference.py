@@ -15,7 +15,10 @@ parallel and one tick is one exchange (shears out, phases back). With
 control_dt == dt the control tick is the physics step.
 
 A batch of runs (same N and schedule, any leg layouts and parameters) steps
-as one set of arrays of shape (R, N): this is the fast path for sweeps.
+as one set of arrays: this is the fast path for sweeps. The ticks run in the
+compiled loop of kernel.py (numba), which the tests hold to the literal cores
+(plant_sim.chain.advance, segment_controller.oscillator.step_chain) to 1e-12;
+the runs of a batch are shared out among threads, one block of runs each.
 """
 
 from __future__ import annotations
@@ -29,7 +32,6 @@ import numpy as np
 from plant_sim import chain
 from segment_controller import oscillator as osc
 
-from . import kernel
 from .config import ModelConfig
 
 _SAME = ("segments", "dt", "control_dt", "integrator", "waveform", "shear_source")
@@ -73,7 +75,11 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
 
     duration defaults to each config's own (they must agree in a batch);
     samples are taken every record_dt (rounded to whole ticks) and at t = 0.
+    threads: how many threads share the runs (default: CATERPILLAR_THREADS, else
+    every core this process may use); a run's numbers do not depend on it.
     """
+    from . import kernel  # here, not at the top: numba takes a while to import, and the launcher needs only initial_phases
+
     cfgs = [configs] if isinstance(configs, ModelConfig) else list(configs)
     if not cfgs:
         raise ValueError("simulate needs at least one config")
@@ -116,7 +122,7 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
     args = (alpha_t, k / m, c / m, alpha_t / m, *par,
             kernel.WAVEFORM[c0.waveform], kernel.SHEAR_SOURCE[c0.shear_source], kernel.INTEGRATOR[c0.integrator],
             float(c0.dt), int(c0.substeps), float(c0.control_dt))
-    bounds = _blocks(R, threads)
+    bounds = _blocks(R, threads or kernel.default_threads())
     chunk = 1000 if progress else max(n_ticks, 1)
     bar = _progress(n_ticks, c0.control_dt, progress)
     for n0 in range(0, n_ticks, chunk):
@@ -131,9 +137,9 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
                       np.ascontiguousarray(th.T))
 
 
-def _blocks(runs: int, threads: int | None) -> np.ndarray:
+def _blocks(runs: int, threads: int) -> np.ndarray:
     """Cut R runs into one contiguous block per thread (at most one block per run)."""
-    n = max(1, min(runs, threads if threads else kernel.default_threads()))
+    n = max(1, min(runs, threads))
     return np.linspace(0, runs, n + 1).round().astype(np.int64)
 
 
