@@ -38,3 +38,15 @@ def test_reproduce_quick_writes_figures_json_and_table(tmp_path):
     # rescaled reading really is sigma x the documented scale
     assert res["rescaled_feedback_scale"] == config.RESCALED_FEEDBACK_SCALE
     assert 0 < reported["phase_lag_rad"] < 2 * math.pi
+
+
+def test_reproduce_loads_the_same_configs_as_config_load():
+    # reproduce reads each config file once and applies the overrides itself: the result must be
+    # the ModelConfig that config.load builds from the file and the overrides.
+    from caterpillar_bringup import reproduce
+
+    for name, overrides in (("model_ii", {"feedback": "rescaled", "feedback_scale": 6.0, "seed": 2, "duration": 40.0}),
+                            ("model_iii", {"p": 0.05, "seed": 1, "duration": 400.0}),
+                            ("robot_inching", {"feedback": "printed", "seed": 0, "duration": 300.0})):
+        assert reproduce._load(name, overrides) == config.load(name, overrides)
+    assert reproduce._load("model_iii", {"p": 0.05}) != config.load("model_iii", {"p": 0.1})
