@@ -217,12 +217,12 @@ def default_threads() -> int:
 
 def run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
                waveform: int, source: int, integrator: int, h: float, substeps: int, control_dt: float,
-               n_ticks: int, every: int, tick0: int, xs_out, ths_out, bounds) -> None:
+               n_ticks: int, every: int, tick0: int, xs_out, ths_out, bounds, threads: int = 1) -> None:
     """Advance ticks tick0 .. tick0 + n_ticks - 1 in place on x, v (N, R) and theta (N-1, R).
 
     After tick n (counted from the start of the run) with (n + 1) % every == 0 the
     state is written to xs_out[:, (n + 1) // every] (R, S, N) and ths_out (R, S, N-1).
-    Runs bounds[b]:bounds[b+1] form block b; the blocks run on threads of their own
+    Runs bounds[b]:bounds[b+1] form block b; the blocks run on `threads` threads
     (the compiled loop releases the GIL), each on contiguous copies of its columns.
     """
     per_run = (km, cm, omega, epsilon, sigma, L_bar, A)
@@ -235,9 +235,10 @@ def run_blocks(x, v, theta, alpha, km, cm, g, omega, epsilon, sigma, L_bar, A,
         x[:, r0:r1], v[:, r0:r1], theta[:, r0:r1] = cols[0], cols[1], cols[2]
 
     pairs = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
-    if len(pairs) == 1:
-        block(*pairs[0])
+    if threads <= 1 or len(pairs) == 1:
+        for r0, r1 in pairs:
+            block(r0, r1)
         return
-    with ThreadPoolExecutor(len(pairs)) as pool:
+    with ThreadPoolExecutor(min(threads, len(pairs))) as pool:
         for f in [pool.submit(block, r0, r1) for r0, r1 in pairs]:
             f.result()

@@ -122,12 +122,13 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
     args = (alpha_t, k / m, c / m, alpha_t / m, *par,
             kernel.WAVEFORM[c0.waveform], kernel.SHEAR_SOURCE[c0.shear_source], kernel.INTEGRATOR[c0.integrator],
             float(c0.dt), int(c0.substeps), float(c0.control_dt))
-    bounds = _blocks(R, threads or kernel.default_threads())
+    threads = threads or kernel.default_threads()
+    bounds = _blocks(R, threads)
     chunk = 1000 if progress else max(n_ticks, 1)
     bar = _progress(n_ticks, c0.control_dt, progress)
     for n0 in range(0, n_ticks, chunk):
         todo = min(chunk, n_ticks - n0)
-        kernel.run_blocks(x, v, th, *args, todo, every, n0, xs, ths, bounds)
+        kernel.run_blocks(x, v, th, *args, todo, every, n0, xs, ths, bounds, threads)
         if bar is not None:
             bar.update(todo)
     if bar is not None:
@@ -138,8 +139,10 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
 
 
 def _blocks(runs: int, threads: int) -> np.ndarray:
-    """Cut R runs into one contiguous block per thread (at most one block per run)."""
-    n = max(1, min(runs, threads))
+    """Cut R runs into contiguous blocks for the threads: one per thread, or two per thread
+    when each still holds 16 runs or more (so a thread slowed by other processes takes
+    fewer blocks, while a block stays long enough for the SIMD loops over runs)."""
+    n = max(min(threads, runs), min(runs // 16, 2 * threads), 1)
     return np.linspace(0, runs, n + 1).round().astype(np.int64)
 
 
