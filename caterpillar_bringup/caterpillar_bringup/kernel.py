@@ -21,10 +21,11 @@ threads of their own (`run_blocks`); a run's numbers do not depend on the cut.
 
 The operations and their order are those of `plant_sim.chain.advance` and
 `segment_controller.oscillator.step_chain`, except that k, c and alpha are
-divided by m once instead of dividing the net force by m at every stage, and
-that sin and cos come from the C library rather than numpy's own: the results
-differ from the literal transcription in the last bits (the tests hold the two
-to 1e-12). No fast-math: the compiler may not reorder the arithmetic.
+divided by m once instead of dividing the net force by m at every stage, so
+the results differ from the literal transcription in the last bits (the tests
+hold the two to 1e-12). sin and cos are the C library's, as numpy's float64 ones
+are here (the same bits on 2 million arguments). No fast-math: the compiler may
+not reorder the arithmetic.
 
 Pure numerics (numpy + numba), no ROS. The first call compiles the loop (about
 15-25 s here); numba caches the machine code in __pycache__ next to this file,
