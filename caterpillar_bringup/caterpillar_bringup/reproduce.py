@@ -97,50 +97,69 @@ def _aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def run_models(plan: Plan, reading: dict[str, Any], progress: bool):
-    cfgs = [_load(m, {**reading, "seed": s, "duration": plan.duration})
-            for m in MODELS for s in range(plan.seeds)]
-    traj = reference.simulate(cfgs, record_dt=plan.record_dt, progress=progress)
-    runs = _summaries(traj)
-    per_model = {m: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, m in enumerate(MODELS)}
-    return traj, per_model
+def simulate_groups(groups: dict[str, list[config.ModelConfig]], record_dt: float,
+                    progress: bool) -> dict[str, reference.Trajectory]:
+    """Run groups of configs (same N and duration) as one batch and hand each group its runs.
 
-
-def run_sweep(plan: Plan, reading: dict[str, Any], progress: bool) -> dict[str, list[dict[str, Any]]]:
-    cfgs = [_load(m, {**reading, "p": p, "seed": s, "duration": plan.sweep_duration})
-            for m in MODELS for p in plan.p_values for s in range(plan.seeds)]
-    traj = reference.simulate(cfgs, record_dt=1.0, progress=progress)
-    runs = _summaries(traj)
-    out: dict[str, list[dict[str, Any]]] = {}
-    i = 0
-    for m in MODELS:
-        out[m] = []
-        for p in plan.p_values:
-            agg = _aggregate(runs[i:i + plan.seeds])
-            agg["p"] = p
-            out[m].append(agg)
-            i += plan.seeds
+    A run's numbers do not depend on the batch it is in (the tests check this), so one
+    large batch only saves time: fewer, longer loops over runs.
+    """
+    cfgs = [c for group in groups.values() for c in group]
+    traj = reference.simulate(cfgs, record_dt=record_dt, progress=progress)
+    out, r0 = {}, 0
+    for key, group in groups.items():
+        s = slice(r0, r0 + len(group))
+        out[key] = reference.Trajectory(group, traj.t, traj.x[s], traj.theta[s], traj.alpha[s],
+                                        traj.final_x[s], traj.final_v[s], traj.final_theta[s])
+        r0 += len(group)
     return out
 
 
-def run_scale_scan(plan: Plan, progress: bool) -> dict[str, list[dict[str, Any]]]:
-    cfgs = [_load(m, {"feedback": "rescaled", "feedback_scale": sc, "duration": plan.sweep_duration})
-            for m in MODELS for sc in plan.scales]
-    traj = reference.simulate(cfgs, record_dt=1.0, progress=progress)
-    runs = _summaries(traj)
+def run_models(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
+    """Models (i)-(iii), every seed, every reading in one batch: {reading: (trajectory, per model)}."""
+    groups = {rd: [_load(m, {**reading, "seed": s, "duration": plan.duration})
+                   for m in MODELS for s in range(plan.seeds)] for rd, reading in rds.items()}
     out = {}
-    for i, m in enumerate(MODELS):
-        out[m] = [{"scale": sc, **_aggregate([runs[i * len(plan.scales) + j]])} for j, sc in enumerate(plan.scales)]
+    for rd, traj in simulate_groups(groups, plan.record_dt, progress).items():
+        runs = _summaries(traj)
+        out[rd] = traj, {m: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, m in enumerate(MODELS)}
     return out
 
 
-def run_robot(plan: Plan, reading: dict[str, Any], progress: bool):
+def run_sweeps_and_scan(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
+    """The p sweep of every reading and the feedback scale scan, in one batch: ({reading: sweep}, scan)."""
+    groups = {rd: [_load(m, {**reading, "p": p, "seed": s, "duration": plan.sweep_duration})
+                   for m in MODELS for p in plan.p_values for s in range(plan.seeds)] for rd, reading in rds.items()}
+    groups["scale_scan"] = [_load(m, {"feedback": "rescaled", "feedback_scale": sc, "duration": plan.sweep_duration})
+                            for m in MODELS for sc in plan.scales]
+    trajs = simulate_groups(groups, 1.0, progress)
+    sweeps: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for rd in rds:
+        runs = _summaries(trajs[rd])
+        sweeps[rd], i = {}, 0
+        for m in MODELS:
+            sweeps[rd][m] = []
+            for p in plan.p_values:
+                agg = _aggregate(runs[i:i + plan.seeds])
+                agg["p"] = p
+                sweeps[rd][m].append(agg)
+                i += plan.seeds
+    runs = _summaries(trajs["scale_scan"])
+    scan = {m: [{"scale": sc, **_aggregate([runs[i * len(plan.scales) + j]])} for j, sc in enumerate(plan.scales)]
+            for i, m in enumerate(MODELS)}
+    return sweeps, scan
+
+
+def run_robot(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
+    """The robot, crawling and inching, every seed, every reading in one batch: {reading: (trajectory, per config)}."""
     names = ("robot_crawling", "robot_inching")
-    cfgs = [_load(n, {**reading, "seed": s, "duration": plan.robot_duration})
-            for n in names for s in range(plan.seeds)]
-    traj = reference.simulate(cfgs, record_dt=plan.record_dt, progress=progress)
-    runs = _summaries(traj)
-    return traj, {n: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, n in enumerate(names)}
+    groups = {rd: [_load(n, {**reading, "seed": s, "duration": plan.robot_duration})
+                   for n in names for s in range(plan.seeds)] for rd, reading in rds.items()}
+    out = {}
+    for rd, traj in simulate_groups(groups, plan.record_dt, progress).items():
+        runs = _summaries(traj)
+        out[rd] = traj, {n: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, n in enumerate(names)}
+    return out
 
 
 # --------------------------------------------------------------------------- claims
@@ -386,25 +405,25 @@ def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool
     t0 = time.perf_counter()
     res: dict[str, Any] = {"plan": asdict(plan), "readings": {},
                            "rescaled_feedback_scale": config.RESCALED_FEEDBACK_SCALE}
-    model_trajs, robot_trajs, sweeps = {}, {}, {}
-    for rd, reading in readings().items():
-        traj, models = run_models(plan, reading, progress)
-        rtraj, robot = run_robot(plan, reading, progress)
-        sweep = run_sweep(plan, reading, progress)
-        res["readings"][rd] = {"models": models, "robot": robot, "sweep": sweep}
-        model_trajs[rd], robot_trajs[rd], sweeps[rd] = traj, rtraj, sweep
-        fig5(traj, plan.seeds, rd, outdir / f"fig5_{rd}.png")
-    scan = run_scale_scan(plan, progress)
+    rds = readings()
+    models = run_models(plan, rds, progress)
+    robot = run_robot(plan, rds, progress)
+    sweeps, scan = run_sweeps_and_scan(plan, rds, progress)
+    model_trajs = {rd: models[rd][0] for rd in rds}
+    robot_trajs = {rd: robot[rd][0] for rd in rds}
+    for rd in rds:
+        res["readings"][rd] = {"models": models[rd][1], "robot": robot[rd][1], "sweep": sweeps[rd]}
+        fig5(model_trajs[rd], plan.seeds, rd, outdir / f"fig5_{rd}.png")
     res["scale_scan"] = scan
     res["smallest_passing_scale"] = smallest_passing_scale(scan)
     res["claims"] = claims(res)
     res["converged"] = all(a["drift_rad"] < 0.05 and a["phase_lag_spread_rad"] < 0.1
                            for r in res["readings"].values() for a in {**r["models"], **r["robot"]}.values())
-    res["wall_time_s"] = time.perf_counter() - t0
     fig4(model_trajs, plan.seeds, outdir / "fig4.png")
     fig7(robot_trajs, plan.seeds, outdir / "fig7.png")
     fig9(sweeps, outdir / "fig9.png")
     fig_scale(scan, config.RESCALED_FEEDBACK_SCALE, outdir / "scale_scan.png")
+    res["wall_time_s"] = time.perf_counter() - t0  # simulations, summaries and figures
     (outdir / "results.json").write_text(json.dumps(res, indent=1))
     (outdir / "results.md").write_text(markdown(res))
     print(markdown(res))
