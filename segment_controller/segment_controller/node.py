@@ -70,6 +70,8 @@ class SegmentNode(Node):
         self.declare_parameter("startup_timeout", 60.0)
         self.declare_parameter("discovery_timeout", 60.0)
         self.declare_parameter("initial_tick", 0)  # a respawned node resumes here
+        self.declare_parameter("run_id", "")  # messages of another run (same domain) are dropped
+        self.declare_parameter("bump_phase", 0.0)  # setting it knocks the phase to that value (a perturbation)
 
         g = self._get
         self.k = int(g("segment"))
@@ -94,6 +96,7 @@ class SegmentNode(Node):
         if self.tick < 0:
             raise ParameterError("initial_tick", self.tick, "must be >= 0")
         self.has_rear, self.has_front = self.k > 0, self.k < n - 1
+        self.run_id = str(g("run_id"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # inputs by tick (lockstep) and the latest of each (realtime)
@@ -102,6 +105,7 @@ class SegmentNode(Node):
         self.front: dict[int, float] = {}
         self.latest = {"shear": 0.0, "rear": None, "front": None}
         self.rejected = 0
+        self.foreign: dict[str, int] = {}  # messages of another run, by its run id
         self.published = 0
 
         self.pub = self.create_publisher(SegmentPhase, "phase", EXCHANGE_QOS)
@@ -114,12 +118,11 @@ class SegmentNode(Node):
                 SegmentPhase, "front/phase", lambda m: self._on_phase(m, "front"), EXCHANGE_QOS)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.last_progress = time.monotonic()
+        self.last_progress = self.last_shear = time.monotonic()
         if self.tick:
             self.get_logger().info(f"resumed at tick {self.tick}")
-        if self.mode == "lockstep":
-            self.create_timer(min(0.5, self.timeout / 4), self._check_timeout, clock=steady)
-        else:
+        self.create_timer(min(0.5, self.timeout / 4), self._check_timeout, clock=steady)
+        if self.mode == "realtime":
             self.create_timer(self.dt, self._realtime_tick, clock=steady)
         self._publish()
 
@@ -136,6 +139,13 @@ class SegmentNode(Node):
         live = {"omega", "epsilon", "sigma"}
         changes = {}
         for p in params:
+            if p.name == "bump_phase":  # a perturbation, as a biologist would give the animal
+                value = p.value
+                if not (isinstance(value, float) and 0.0 <= value < osc.TWO_PI):
+                    return SetParametersResult(successful=False, reason=f"bump_phase {value!r}: a phase in [0, 2 pi)")
+                self.theta = value  # the next tick steps from here
+                self.get_logger().info(f"phase knocked to {value:.3f} at tick {self.tick}")
+                continue
             if p.name not in live:
                 return SetParametersResult(successful=False, reason=f"{p.name} cannot change while running")
             changes[p.name] = p.value
@@ -155,10 +165,23 @@ class SegmentNode(Node):
                                   throttle_duration_sec=1.0)
         return False
 
+    def _ours(self, msg, what: str) -> bool:
+        """Another run on the same domain (or an old run file) is never integrated."""
+        if msg.run_id == self.run_id:
+            return True
+        self.foreign[msg.run_id] = self.foreign.get(msg.run_id, 0) + 1
+        self.get_logger().warning(f"dropped a message of run {msg.run_id!r} on {what} (this run is "
+                                  f"{self.run_id!r}): another run on this domain, or an old run file",
+                                  throttle_duration_sec=1.0)
+        return False
+
     def _on_shear(self, msg: SegmentShear) -> None:
+        if not self._ours(msg, self.subs["shear"].topic_name):
+            return
         if not self._finite(msg.shear, self.subs["shear"].topic_name, msg.tick):
             return
         self.latest["shear"] = msg.shear
+        self.last_shear = time.monotonic()
         if not self.running:
             self.running = True
             self.last_progress = time.monotonic()
@@ -167,6 +190,8 @@ class SegmentNode(Node):
             self._advance()
 
     def _on_phase(self, msg: SegmentPhase, side: str) -> None:
+        if not self._ours(msg, self.subs[side].topic_name):
+            return
         if not self._finite(msg.theta, self.subs[side].topic_name, msg.tick):
             return
         self.latest[side] = msg.theta
@@ -203,6 +228,14 @@ class SegmentNode(Node):
         return missing
 
     def _check_timeout(self) -> None:
+        if self.mode == "realtime":  # the latest inputs are used; only the plant going silent stops a node
+            waited = time.monotonic() - self.last_shear
+            limit = self.timeout if self.running else self.discovery_timeout
+            if waited > limit:
+                raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {self.subs['shear'].topic_name} "
+                                   f"for {waited:.1f} s (limit {limit:g} s): the plant is gone or cut off"
+                                   + self._foreign_hint())
+            return
         waited = time.monotonic() - self.last_progress
         # Until a node is a few ticks in, the graph may still be discovering itself
         # (tens of processes on two cores take seconds): allow startup_timeout.
@@ -215,7 +248,13 @@ class SegmentNode(Node):
         if waited > limit:
             missing = ", ".join(self.missing_inputs())
             raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
-                               f"within {limit:g} s")
+                               f"within {limit:g} s" + self._foreign_hint())
+
+    def _foreign_hint(self) -> str:
+        if not self.foreign:
+            return ""
+        runs = ", ".join(repr(r) for r in sorted(self.foreign))
+        return f"; it heard (and dropped) messages of run {runs}, this node is of run {self.run_id!r} (an old or another run file?)"
 
     def _publish(self) -> None:
         msg = SegmentPhase()
@@ -230,6 +269,7 @@ class SegmentNode(Node):
         msg.tick = self.tick
         msg.theta = self.theta
         msg.resting_length = float(osc.resting_length(self.theta, self.params))
+        msg.run_id = self.run_id
         self.pub.publish(msg)
         self.published += 1
 
