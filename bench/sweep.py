@@ -54,7 +54,7 @@ def plain_run(cfg: config.ModelConfig, duration: float) -> tuple[np.ndarray, np.
 def numpy_batch(cfgs: list[config.ModelConfig], duration: float) -> tuple[np.ndarray, np.ndarray]:
     """The previous fast path: the batch stepped in numpy, chain.ChainKernel (matrix form) per physics step."""
     c0 = cfgs[0]
-    col = lambda name: np.array([[float(getattr(c, name))] for c in cfgs])  # noqa: E731
+    col = lambda name: np.array([[float(getattr(c, name))] for c in cfgs])
     ops = [c.oscillator_params() for c in cfgs]
     op = SimpleNamespace(**{n: np.array([[getattr(o, n)] for o in ops]) for n in ("omega", "epsilon", "sigma", "L_bar", "A")},
                          waveform=c0.waveform)
@@ -101,7 +101,7 @@ def main() -> None:
     agree_np = float(max(np.max(np.abs(x_plain - x_np[0])), np.max(np.abs(th_plain - th_np[0]))))
     assert agree < 1e-9 and agree_np < 1e-9, f"the plain loop and the sweep disagree by {agree}, {agree_np}"
 
-    sweep = lambda th: reference.simulate(cfgs, record_dt=1.0, threads=th)  # noqa: E731
+    sweep = lambda th: reference.simulate(cfgs, record_dt=1.0, threads=th)
     one = min((timed(sweep, 1) for _ in range(args.repeat)), key=lambda t: t[1])
     t_all = min(timed(sweep, cores)[0] for _ in range(args.repeat)) if cores > 1 else one[0]
     numpy_b = timed(numpy_batch, cfgs, args.duration)

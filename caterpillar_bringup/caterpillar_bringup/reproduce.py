@@ -51,7 +51,7 @@ QUICK = Plan(duration=60.0, sweep_duration=40.0, robot_duration=40.0, seeds=1,
              p_values=(10.0, 1.0, 0.1), scales=(1.0, 5.0, 10.0), record_dt=0.1)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _base(name: str) -> config.ModelConfig:
     return config.load(name)
 
