@@ -3,7 +3,8 @@
 1. Re-entrainment. A converged real-time run (Model ii, N = 12, printed and rescaled
    feedback) on this host; one segment is SIGKILLed (and respawned by the launcher),
    or its phase is knocked to a random value (a "bump", the `bump_phase` parameter).
-   Recovery time: from the event until every pair lag (averaged over two periods,
+   The run starts on the converged phase pattern (the reference integrator after 300 s).
+   Recovery time (run time): from the event until every pair lag (averaged over two periods,
    4 s) is back within 0.2 rad of its value over the 10 s before the event, and stays
    there for 10 s. Middle (5) and end (10) segments, several events each.
 2. Loss. Real-time speed and rear-to-front lag, and lockstep ticks/s, against packet
@@ -24,7 +25,6 @@ import json
 import math
 import os
 import random
-import signal
 import subprocess
 import sys
 import tempfile
@@ -42,61 +42,6 @@ EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 PERIOD = 2.0  # s, 2 pi / omega
 WINDOW = 2 * PERIOD  # lags are averaged over two periods (the lags swing within a cycle)
 TOL, HOLD = 0.2, 10.0
-
-
-class Probe:
-    """Follows body/state (wall time, phases) and sets segment parameters, in this process."""
-
-    def __init__(self, domain: int) -> None:
-        import rclpy
-        from rclpy.experimental import EventsExecutor
-
-        from caterpillar_msgs.msg import BodyState
-        from plant_sim.node import STATE_QOS
-
-        self.rclpy = rclpy
-        self.domain, self.steer = domain, None
-        self.ctx = rclpy.Context()
-        rclpy.init(args=[], context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("fault_probe", context=self.ctx)
-        self.t: list[float] = []
-        self.theta: list[np.ndarray] = []
-        self.node.create_subscription(BodyState, "/caterpillar/body/state", self._on_state, STATE_QOS)
-        self.ex = EventsExecutor(context=self.ctx)  # keeps up with 100 body states a second
-        self.ex.add_node(self.node)
-        self.lock = threading.Lock()
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _on_state(self, msg) -> None:
-        with self.lock:
-            self.t.append(time.monotonic())
-            self.theta.append(np.array(msg.phase))
-
-    def _spin(self) -> None:
-        while not self.stop.is_set():
-            self.ex.spin_once(timeout_sec=0.05)
-
-    def series(self) -> tuple[np.ndarray, np.ndarray]:
-        with self.lock:
-            return np.array(self.t), np.array(self.theta)
-
-    def bump(self, k: int, value: float) -> None:
-        """Knock segment k's phase to `value` (its bump_phase parameter), from a node of its own."""
-        if self.steer is None:
-            from caterpillar_bringup.api import _Steering
-
-            self.steer = _Steering(self.domain)
-        self.steer.set_parameters(f"/caterpillar/segment_{k}", {"bump_phase": float(value)}, 20.0)
-
-    def close(self) -> None:
-        if self.steer is not None:
-            self.steer.close()
-        self.stop.set()
-        self.thread.join(timeout=2)
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.ctx)
 
 
 def smoothed_lags(t: np.ndarray, theta: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -132,46 +77,64 @@ def kill_segment(k: int, log_dir: Path) -> None:
     subprocess.run(["pkill", "-KILL", "-f", "--", pattern], check=True)
 
 
+def converged_phases(reading: str) -> list[float]:
+    """The phases after 300 s of the reference integrator: the run starts on its attractor."""
+    from caterpillar_bringup import reference
+
+    cfg = config.load("model_ii", {"segments": 12, "duration": 300.0, "feedback": reading})
+    return [float(v) for v in reference.simulate(cfg).final_theta[0]]
+
+
 def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, domain: int) -> list[dict]:
-    """One long real-time run; the events one after the other, each once the last recovered."""
+    """One long real-time run started on the converged phase pattern; the events one after
+    the other, each once the last recovered (or after 40 s). Times are run time (ticks)."""
+    from caterpillar_bringup.api import Run
+
     log_dir = Path(tempfile.mkdtemp(prefix=f"faults-{reading}-"))
+    theta0 = converged_phases(reading)
     budget = warmup + len(events) * 45.0
-    proc = subprocess.Popen([EXE, "launch", "--config", "model_ii", "--segments", "12", "--realtime", "--respawn",
-                             "--duration", str(budget), "--set", f"feedback={reading}", "--domain", str(domain),
-                             "--log-dir", str(log_dir), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    probe = Probe(domain)
+    run = Run("model_ii", segments=12, duration=budget, realtime=True, respawn=True, domain=domain,
+              set={"feedback": reading}, segment_params={k: {"initial_phase": v} for k, v in enumerate(theta0)},
+              log_dir=log_dir)
+    t: list[float] = []
+    theta: list[np.ndarray] = []
+    lock = threading.Lock()
+
+    def follow():
+        for s in run.follow(every=0.05):
+            with lock:
+                t.append(s.time)
+                theta.append(s.phases)
+
+    def series():
+        with lock:
+            return np.array(t), np.array(theta)
+
     rng = random.Random(1)
     out = []
-    try:
-        while not probe.t and proc.poll() is None:
+    with run:
+        reader = threading.Thread(target=follow, daemon=True)
+        reader.start()
+        while not t:
             time.sleep(0.1)
         time.sleep(warmup)
         for kind, k in events:
-            t_event = time.monotonic()
+            t_event = series()[0][-1]
             if kind == "kill":
                 kill_segment(k, log_dir)
             else:
-                probe.bump(k, rng.uniform(0, 2 * math.pi))
-            while time.monotonic() - t_event < 40.0:  # recovered and held, or give up at 40 s
+                run.set_parameters(k, bump_phase=rng.uniform(0, 2 * math.pi))
+            wall = time.monotonic()
+            while time.monotonic() - wall < 40.0:  # recovered and held, or give up at 40 s
                 time.sleep(1.0)
-                t, th = probe.series()
-                r = recovery_time(t, th, t_event)
-                if math.isfinite(r):
+                if math.isfinite(recovery_time(*series(), t_event)):
                     break
-            t, th = probe.series()
-            r = recovery_time(t, th, t_event)
+            r = recovery_time(*series(), t_event)
             out.append({"reading": reading, "event": kind, "segment": k, "recovery_s": r, "t": t_event})
             print(f"  {reading:9s} {kind:5s} segment {k:2d}: recovered in {r:.1f} s", flush=True)
-    finally:
-        t, th = probe.series()
-        np.savez(log_dir / "series.npz", t=t, theta=th, events=np.array([e.get("t", 0) for e in out]))
-        probe.close()
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        tt, th = series()
+        np.savez(log_dir / "series.npz", t=tt, theta=th, events=np.array([e["t"] for e in out]))
+        run.stop()
     return out
 
 
