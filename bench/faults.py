@@ -72,6 +72,18 @@ def recovery_time(t, theta, t_event: float) -> float:
     return math.inf
 
 
+def noise(t, theta, t_event: float) -> float:
+    """How far the smoothed lags strayed from their mean in the 10 s before the event (max
+    over pairs of the 95th percentile): the floor under which the 0.2 rad criterion cannot see."""
+    before = (t > t_event - 10.0) & (t < t_event - 0.05)
+    if before.sum() < 10:
+        return math.nan
+    ref = np.angle(np.mean(np.exp(1j * analysis.pair_lags(theta[before])), axis=0))
+    grid = np.arange(t_event - 6.0, t_event, 0.1)
+    dev = np.abs(np.angle(np.exp(1j * (smoothed_lags(t, theta, grid) - ref))))
+    return float(np.percentile(dev, 95, axis=0).max())
+
+
 def kill_segment(k: int, log_dir: Path) -> None:
     pattern = f"--index {k} --ros-args -r __ns:=/caterpillar --params-file {log_dir}/params.yaml"
     subprocess.run(["pkill", "-KILL", "-f", "--", pattern], check=True)
@@ -85,7 +97,8 @@ def converged_phases(reading: str) -> list[float]:
     return [float(v) for v in reference.simulate(cfg).final_theta[0]]
 
 
-def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, domain: int) -> list[dict]:
+def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, domain: int,
+                  realtime: bool = True) -> list[dict]:
     """One long real-time run started on the converged phase pattern; the events one after
     the other, each once the last recovered (or after 40 s). Times are run time (ticks)."""
     from caterpillar_bringup.api import Run
@@ -93,7 +106,7 @@ def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, do
     log_dir = Path(tempfile.mkdtemp(prefix=f"faults-{reading}-"))
     theta0 = converged_phases(reading)
     budget = warmup + len(events) * 45.0
-    run = Run("model_ii", segments=12, duration=budget, realtime=True, respawn=True, domain=domain,
+    run = Run("model_ii", segments=12, duration=budget, realtime=realtime, respawn=True, domain=domain,
               set={"feedback": reading}, segment_params={k: {"initial_phase": v} for k, v in enumerate(theta0)},
               log_dir=log_dir)
     t: list[float] = []
@@ -115,9 +128,8 @@ def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, do
     with run:
         reader = threading.Thread(target=follow, daemon=True)
         reader.start()
-        while not t:
+        while not t or t[-1] < warmup:  # run time
             time.sleep(0.1)
-        time.sleep(warmup)
         for kind, k in events:
             t_event = series()[0][-1]
             if kind == "kill":
@@ -130,8 +142,11 @@ def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, do
                 if math.isfinite(recovery_time(*series(), t_event)):
                     break
             r = recovery_time(*series(), t_event)
-            out.append({"reading": reading, "event": kind, "segment": k, "recovery_s": r, "t": t_event})
-            print(f"  {reading:9s} {kind:5s} segment {k:2d}: recovered in {r:.1f} s", flush=True)
+            tt, th = series()
+            out.append({"reading": reading, "clock": "realtime" if realtime else "lockstep", "event": kind,
+                        "segment": k, "recovery_s": r, "t": t_event, "noise_rad": noise(tt, th, t_event)})
+            print(f"  {reading:9s} {out[-1]['clock']:8s} {kind:5s} segment {k:2d}: recovered in {r:.1f} s "
+                  f"(lag noise before it: {out[-1]['noise_rad']:.2f} rad)", flush=True)
         tt, th = series()
         np.savez(log_dir / "series.npz", t=tt, theta=th, events=np.array([e["t"] for e in out]))
         run.stop()
@@ -167,13 +182,23 @@ def main() -> int:
         events = events + events
     rows = []
     for i, reading in enumerate(("printed", "rescaled")):
-        rows += reentrainment(reading, events, warmup=25.0 if args.quick else 40.0, domain=domain + i)
+        rows += reentrainment(reading, events, warmup=20.0, domain=domain + i)
+        # the same bumps in lockstep: the model's own re-entrainment, whatever the machine's load
+        rows += reentrainment(reading, [e for e in events if e[0] == "bump"], warmup=20.0, domain=domain + 5 + i,
+                              realtime=False)
     kills = [r["recovery_s"] for r in rows if r["event"] == "kill"]
-    bumps = [r["recovery_s"] for r in rows if r["event"] == "bump"]
+    bumps = [r["recovery_s"] for r in rows if r["event"] == "bump" and r["clock"] == "realtime"]
+    lock_bumps = [r["recovery_s"] for r in rows if r["event"] == "bump" and r["clock"] == "lockstep"]
     result.update(reentrainment_p50_s=percentile(kills, 50), reentrainment_max_s=max(kills),
-                  bump_recovery_p50_s=percentile(bumps, 50), bump_recovery_max_s=max(bumps), events=rows)
-    print(f"kill: p50 {result['reentrainment_p50_s']:.1f} s, max {result['reentrainment_max_s']:.1f} s; "
-          f"bump: p50 {result['bump_recovery_p50_s']:.1f} s, max {result['bump_recovery_max_s']:.1f} s", flush=True)
+                  bump_recovery_p50_s=percentile(bumps, 50), bump_recovery_max_s=max(bumps),
+                  bump_recovery_lockstep_p50_s=percentile(lock_bumps, 50),
+                  bump_recovery_lockstep_max_s=max(lock_bumps),
+                  realtime_lag_noise_rad=float(np.nanmedian([r["noise_rad"] for r in rows if r["clock"] == "realtime"])),
+                  events=rows)
+    print(f"real time: kill p50 {result['reentrainment_p50_s']:.1f} s, max {result['reentrainment_max_s']:.1f} s; "
+          f"bump p50 {result['bump_recovery_p50_s']:.1f} s, max {result['bump_recovery_max_s']:.1f} s; "
+          f"lockstep bump p50 {result['bump_recovery_lockstep_p50_s']:.1f} s, "
+          f"max {result['bump_recovery_lockstep_max_s']:.1f} s", flush=True)
 
     skip = "--skip-hosts" if args.skip_hosts else (
         "not root" if os.geteuid() != 0 else ", ".join(sysdeps.missing(["ip", "iptables"])))
