@@ -156,8 +156,11 @@ def reentrainment(reading: str, events: list[tuple[str, int]], warmup: float, do
 def hosts_run(model: str, n: int, duration: float, loss: float, domain: int, realtime: bool,
               discovery_server: str = "", nodes_per_process: int = 1) -> dict:
     cfg = config.load(model, {"segments": n, "duration": duration, "feedback": "rescaled"})
-    spec = launch.describe(cfg, domain=domain, subnet=True, realtime=realtime, discovery_server=discovery_server,
-                           nodes_per_process=nodes_per_process, input_timeout=60.0)
+    spec = launch.describe(cfg, domain=100 + domain % 130, subnet=True, realtime=realtime,
+                           discovery_server=discovery_server, nodes_per_process=nodes_per_process, input_timeout=60.0)
+    if realtime and n == 12:  # start on the converged pattern, as the re-entrainment runs do
+        for k, theta in enumerate(converged_phases("rescaled")):
+            spec.parameters[f"/caterpillar/segment_{k}"]["ros__parameters"]["initial_phase"] = theta
     return nethosts.run_on_simulated_hosts(spec, 3, loss=loss, log_dir=tempfile.mkdtemp(prefix="faults-hosts-"))
 
 
@@ -172,10 +175,19 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer events and losses (a few minutes)")
     ap.add_argument("--skip-hosts", action="store_true", help="only the single-host re-entrainment part")
+    ap.add_argument("--skip-reentrainment", action="store_true", help="only the loss and discovery parts")
     args = ap.parse_args()
     domain = 150 + os.getpid() % 50
     result: dict = {}
 
+    if not args.skip_reentrainment:
+        reentrainment_part(args, domain, result)
+    hosts_part(args, domain, result)
+    print(json.dumps(result))
+    return 0
+
+
+def reentrainment_part(args, domain: int, result: dict) -> None:
     print("re-entrainment (real time, Model ii, N = 12, one host):", flush=True)
     events = [("kill", 5), ("kill", 10), ("bump", 5), ("bump", 10)]
     if not args.quick:
@@ -200,6 +212,9 @@ def main() -> int:
           f"lockstep bump p50 {result['bump_recovery_lockstep_p50_s']:.1f} s, "
           f"max {result['bump_recovery_lockstep_max_s']:.1f} s", flush=True)
 
+
+
+def hosts_part(args, domain: int, result: dict) -> None:
     skip = "--skip-hosts" if args.skip_hosts else (
         "not root" if os.geteuid() != 0 else ", ".join(sysdeps.missing(["ip", "iptables"])))
     if skip:
@@ -237,8 +252,6 @@ def main() -> int:
                 print(f"  N = {n:2d} ({-(-(n - 1) // npp)} segment processes), {mode:16s}: "
                       f"{s['timing']['startup_s']:.1f} s", flush=True)
         result["discovery_startup_s"] = disc
-    print(json.dumps(result))
-    return 0
 
 
 if __name__ == "__main__":
