@@ -163,13 +163,16 @@ def cmd_info(args: argparse.Namespace) -> int:
     from .bag import reader
 
     if args.recover:
+        import dataclasses
+
         counts: dict[str, int] = {}
-        for _, ch, _ in reader.iter_intact(args.bag):
+        stats = reader.Recovery()
+        for _, ch, _ in reader.iter_intact(args.bag, stats):
             counts[ch.topic] = counts.get(ch.topic, 0) + 1
         if args.json:
-            print(json.dumps({"path": args.bag, "intact_counts": counts}))
+            print(json.dumps({"path": args.bag, "intact_counts": counts, "walk": dataclasses.asdict(stats)}))
         else:
-            print(f"{args.bag}: intact messages (recovered view)")
+            print(f"{args.bag}: intact messages (recovered view); {_walk_line(stats)}")
             for topic, n in sorted(counts.items()):
                 print(f"  {topic:45s} {n:8d}")
         return 0
@@ -189,12 +192,22 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _walk_line(stats) -> str:
+    return (f"{stats.chunks} intact chunks, {stats.damaged_chunks} damaged chunks skipped"
+            + ("" if stats.summary_verified else ", no intact summary")
+            + (f", {stats.duplicate_chunks} repeated chunks taken once" if stats.duplicate_chunks else "")
+            + (f", {stats.orphans} messages without an intact channel record" if stats.orphans else ""))
+
+
 def cmd_recover(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from .bag import reader
 
-    counts = reader.recover(args.bag, args.out)
-    print(json.dumps({"path": args.out, "counts": counts}) if args.json else
-          f"recovered {sum(counts.values())} messages on {len(counts)} topics into {args.out}")
+    stats = reader.Recovery()
+    counts = reader.recover(args.bag, args.out, stats)
+    print(json.dumps({"path": args.out, "counts": counts, "walk": dataclasses.asdict(stats)}) if args.json else
+          f"recovered {sum(counts.values())} messages on {len(counts)} topics into {args.out} ({_walk_line(stats)})")
     return 0
 
 

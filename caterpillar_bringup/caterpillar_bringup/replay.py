@@ -26,7 +26,7 @@ STATE_TOPIC = "/caterpillar/body/state"
 def _messages(path: Path, topics: list[str] | None):
     reader.info(path)  # a clear error for a missing, empty, truncated or foreign file
     with open(path, "rb") as fh:
-        mr = make_reader(fh)
+        mr = make_reader(fh, validate_crcs=True)  # a damaged chunk is an error, not wrong values
         summary = mr.get_summary()
         known = {c.topic for c in summary.channels.values()}
         for t in topics or []:

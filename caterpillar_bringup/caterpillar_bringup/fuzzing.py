@@ -1,0 +1,263 @@
+"""The fuzz campaign's inputs and oracles (tests/test_fuzz.py runs it with fixed seeds, bench/fuzz.py longer).
+
+Pure Python, no rclpy: mutators for recordings (truncate, flip bits, overwrite bytes, splice
+a file with itself) and for serial byte streams, the oracles that say what a tool must give
+back from a mutated input, and `run_cli`, which runs one `caterpillar` command in this
+process with a time limit and tells a clean exit from a traceback or a hang.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import random
+import signal
+import struct
+import time
+import traceback
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+# --------------------------------------------------------------------------- running a command
+
+
+class Hang(BaseException):
+    """Raised by the alarm inside a command that ran past its time limit."""
+
+
+@dataclass
+class Outcome:
+    code: int | None  # the exit status; None for a crash or a hang
+    stdout: str
+    stderr: str
+    seconds: float
+    crash: str = ""  # the traceback of an exception that escaped the command
+    hang: bool = False
+
+    @property
+    def clean_error(self) -> bool:
+        """Exit 2 with exactly one line on stderr and no traceback: the team's rule for a user error."""
+        lines = self.stderr.strip().splitlines()
+        return self.code == 2 and len(lines) == 1 and "Traceback" not in self.stderr
+
+
+def run_cli(argv: list[str], timeout: float = 60.0) -> Outcome:
+    """`caterpillar ARGV` in this process (the same code path as the console script, without a
+    Python start per input); a SIGALRM after `timeout` seconds counts as a hang."""
+    from . import cli
+
+    out, err = io.StringIO(), io.StringIO()
+
+    def alarm(*_):
+        raise Hang()
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, timeout)
+    t0 = time.monotonic()
+    code, crash, hang = None, "", False
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = cli.main(argv)
+            except SystemExit as exc:  # argparse
+                code = exc.code if isinstance(exc.code, int) else 2
+    except Hang:
+        hang = True
+    except BaseException:  # noqa: BLE001 - exactly what the campaign looks for
+        crash = traceback.format_exc()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    return Outcome(code, out.getvalue(), err.getvalue(), time.monotonic() - t0, crash, hang)
+
+
+# --------------------------------------------------------------------------- recordings
+
+MUTATIONS = ("truncate", "bitflip", "overwrite", "splice")
+
+
+def mutate_recording(data: bytes, rng: random.Random, kind: str | None = None) -> tuple[str, bytes]:
+    """A damaged copy of a recording: cut short, a few bits flipped, a run of bytes overwritten, or
+    spliced with itself (a range cut out, repeated, or moved). A quarter of the damage lands in
+    the last 5 % of the file, where the summary, the indexes and the footer are."""
+    kind = kind or rng.choice(MUTATIONS)
+    n = len(data)
+
+    def where() -> int:
+        return rng.randrange(max(0, n - n // 20), n) if rng.random() < 0.25 else rng.randrange(n)
+
+    if kind == "truncate":
+        return kind, data[:rng.randrange(1, n)]
+    buf = bytearray(data)
+    if kind == "bitflip":
+        for _ in range(rng.choice((1, 1, 2, 3, 8, 32))):
+            buf[where()] ^= 1 << rng.randrange(8)
+        return kind, bytes(buf)
+    if kind == "overwrite":
+        at = where()
+        run = rng.choice((1, 2, 8, 64, 512))
+        buf[at:at + run] = bytes(rng.randrange(256) for _ in range(min(run, n - at)))
+        return kind, bytes(buf)
+    a, b = sorted((where(), where()))
+    how = rng.choice(("cut", "repeat", "move"))
+    if how == "cut":
+        return f"splice-{how}", bytes(buf[:a] + buf[b:])
+    piece, at = data[a:b] if b > a else data[a:a + 1], rng.randrange(n)
+    if how == "repeat":
+        return f"splice-{how}", bytes(buf[:at] + piece + buf[at:])
+    rest = bytes(buf[:a] + buf[b:])
+    at = rng.randrange(len(rest) + 1)
+    return f"splice-{how}", rest[:at] + piece + rest[at:]
+
+
+Key = tuple[str, int, bytes]  # topic, log time, the serialized message
+
+
+@dataclass
+class Layout:
+    """What an intact recording holds, chunk by chunk: the oracle for a damaged copy."""
+
+    messages: Counter = field(default_factory=Counter)  # every message of the original
+    chunks: list[tuple[bytes, list[tuple[int, int, bytes]], set[int]]] = field(default_factory=list)
+    channel_records: dict[int, bytes] = field(default_factory=dict)  # raw summary Channel records
+    topics: dict[int, str] = field(default_factory=dict)
+    summary_start: int = 0
+    tail: bytes = b""  # the summary section, the footer and the closing magic
+
+
+def layout(data: bytes) -> Layout:
+    from mcap.data_stream import ReadDataStream, RecordBuilder
+    from mcap.reader import make_reader
+    from mcap.records import Channel, Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    out = Layout()
+    out.summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)[0]  # the footer's summary_start
+    out.tail = data[out.summary_start:]
+    for cid, ch in summary.channels.items():
+        rb = RecordBuilder()
+        ch.write(rb)
+        out.channel_records[cid] = rb.end()
+        out.topics[cid] = ch.topic
+    for ci in summary.chunk_indexes:
+        raw = data[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length]
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(raw[9:])))
+        records = breakup_chunk(chunk, validate_crc=True)
+        msgs = [(r.channel_id, r.log_time, r.data) for r in records if isinstance(r, Message)]
+        defines = {r.id for r in records if isinstance(r, Channel)}
+        out.chunks.append((raw, msgs, defines))
+        for cid, t, d in msgs:
+            out.messages[(out.topics[cid], t, d)] += 1
+    return out
+
+
+def intact_messages(orig: Layout, mutated: bytes) -> Counter:
+    """The messages a recovery must give back: those of every original chunk still present byte for
+    byte (once, however often it appears), whose channel record is intact in such a chunk or in
+    the summary section, if that is still where the footer says, byte for byte (no CRC protects
+    a single record there: only the footer's CRC over the whole section)."""
+    present = [(raw, msgs, defines) for raw, msgs, defines in orig.chunks if raw in mutated]
+    known = set(orig.channel_records) if mutated[orig.summary_start:] == orig.tail else set()
+    for _, _, defines in present:
+        known |= defines
+    out: Counter = Counter()
+    for _, msgs, _ in present:
+        for cid, t, d in msgs:
+            if cid in known:
+                out[(orig.topics[cid], t, d)] += 1
+    return out
+
+
+def read_messages(path: str | Path) -> Counter:
+    """Every message of a complete file, by an independent reader (mcap's, CRCs checked)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        return Counter((ch.topic, m.log_time, m.data)
+                       for _, ch, m in make_reader(fh, validate_crcs=True).iter_messages(log_time_order=False))
+
+
+def excerpt(src: str | Path, out: str | Path, seconds: float, chunk_size: int = 16 * 1024) -> int:
+    """The first `seconds` of a real recording, rewritten by the recorder's writer with small chunks
+    (a small file with many chunks: cheap to fuzz, and damage hits one chunk of many)."""
+    from mcap.reader import make_reader
+
+    from .bag.writer import BagWriter
+
+    w = BagWriter(out, chunk_size=chunk_size)
+    schema_ids: dict[int, int] = {}
+    n = 0
+    with open(src, "rb") as fh:
+        reader = make_reader(fh)
+        t0 = reader.get_summary().statistics.message_start_time
+        for sch, ch, m in reader.iter_messages(log_time_order=False):
+            if m.log_time > t0 + seconds * 1e9:
+                continue
+            if ch.topic not in w.channels:
+                if sch is not None and sch.id not in schema_ids:
+                    schema_ids[sch.id] = w.add_schema(sch.name, sch.encoding, sch.data)
+                w.add_channel(ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0), ch.metadata)
+            w.write(ch.topic, m.data, m.log_time, m.publish_time)
+            n += 1
+    w.close()
+    return n
+
+
+# --------------------------------------------------------------------------- serial streams
+
+
+def frame_stream(rng: random.Random, n: int, n_segments: int = 4, seq0: int = 0) -> list[bytes]:
+    """n valid board frames (mostly SENSOR, some BODY, STATUS, HEARTBEAT) with consecutive sequence numbers."""
+    from plant_sim import protocol as p
+
+    frames = []
+    for i in range(n):
+        seq = (seq0 + i) & 0xFFFF
+        r = rng.random()
+        if r < 0.7:
+            payload = p.pack_sensor(p.Sensor(rng.randrange(1 << 32), tuple(rng.uniform(0, 6) for _ in range(n_segments)),
+                                             tuple(rng.randrange(4096) for _ in range(n_segments)), p.MOTORS_ENABLED))
+            frames.append(p.encode(p.SENSOR, seq, payload))
+        elif r < 0.85:
+            frames.append(p.encode(p.BODY, seq, p.pack_body([rng.uniform(-5, 5) for _ in range(n_segments + 1)])))
+        elif r < 0.95:
+            frames.append(p.encode(p.STATUS, seq, p.pack_status(p.MOTORS_ENABLED, rng.randrange(100), rng.randrange(1 << 16))))
+        else:
+            frames.append(p.encode(p.HEARTBEAT, seq, b""))
+    return frames
+
+
+def damage_frames(frames: list[bytes], rng: random.Random, rate: float = 0.1) -> tuple[bytes, set[int]]:
+    """The frames as one stream, a `rate` share of them damaged (bits flipped, bytes overwritten,
+    cut short, or noise put in front); returns the stream and the indices of the damaged frames."""
+    out = bytearray()
+    damaged = set()
+    for i, f in enumerate(frames):
+        if rng.random() >= rate:
+            out += f
+            continue
+        damaged.add(i)
+        b = bytearray(f)
+        how = rng.randrange(4)
+        if how == 0:
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+        elif how == 1:
+            at = rng.randrange(len(b))
+            b[at] = (b[at] + rng.randrange(1, 256)) & 0xFF
+        elif how == 2:
+            b = b[:rng.randrange(len(b))]
+        else:  # line noise before a frame that is then lost as well: its first byte goes
+            b = bytearray(rng.randrange(256) for _ in range(rng.randrange(1, 40))) + b[1:]
+        out += b
+    return bytes(out), damaged
+
+
+def random_stream(rng: random.Random, n: int) -> bytes:
+    """Random bytes, with the sync pair sprinkled in so the decoder keeps trying to start frames."""
+    out = bytearray(rng.randrange(256) for _ in range(n))
+    for _ in range(n // 50):
+        at = rng.randrange(max(1, n - 1))
+        out[at:at + 2] = b"\xa5\x5a"
+    return bytes(out[:n])
