@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import random
 import signal
 import struct
@@ -208,8 +209,10 @@ def excerpt(src: str | Path, out: str | Path, seconds: float, chunk_size: int = 
 # --------------------------------------------------------------------------- serial streams
 
 
-def frame_stream(rng: random.Random, n: int, n_segments: int = 4, seq0: int = 0) -> list[bytes]:
-    """n valid board frames (mostly SENSOR, some BODY, STATUS, HEARTBEAT) with consecutive sequence numbers."""
+def frame_stream(rng: random.Random, n: int, n_segments: int = 4, seq0: int = 0, hostile: float = 0.0) -> list[bytes]:
+    """n valid board frames (mostly SENSOR, some BODY, STATUS, HEARTBEAT) with consecutive sequence
+    numbers; a `hostile` share of the SENSOR frames is intact on the line but no reading (a NaN or
+    infinite angle, another segment count)."""
     from plant_sim import protocol as p
 
     frames = []
@@ -217,8 +220,16 @@ def frame_stream(rng: random.Random, n: int, n_segments: int = 4, seq0: int = 0)
         seq = (seq0 + i) & 0xFFFF
         r = rng.random()
         if r < 0.7:
-            payload = p.pack_sensor(p.Sensor(rng.randrange(1 << 32), tuple(rng.uniform(0, 6) for _ in range(n_segments)),
-                                             tuple(rng.randrange(4096) for _ in range(n_segments)), p.MOTORS_ENABLED))
+            k = n_segments
+            angles = [rng.uniform(0, 6) for _ in range(k)]
+            if rng.random() < hostile:
+                if rng.random() < 0.5:
+                    angles[rng.randrange(k)] = rng.choice((math.nan, math.inf, -math.inf))
+                else:
+                    k = rng.choice([m for m in range(8) if m != n_segments])
+                    angles = [rng.uniform(0, 6) for _ in range(k)]
+            payload = p.pack_sensor(p.Sensor(rng.randrange(1 << 32), tuple(angles),
+                                             tuple(rng.randrange(4096) for _ in range(k)), p.MOTORS_ENABLED))
             frames.append(p.encode(p.SENSOR, seq, payload))
         elif r < 0.85:
             frames.append(p.encode(p.BODY, seq, p.pack_body([rng.uniform(-5, 5) for _ in range(n_segments + 1)])))
@@ -229,16 +240,23 @@ def frame_stream(rng: random.Random, n: int, n_segments: int = 4, seq0: int = 0)
     return frames
 
 
-def damage_frames(frames: list[bytes], rng: random.Random, rate: float = 0.1) -> tuple[bytes, set[int]]:
-    """The frames as one stream, a `rate` share of them damaged (bits flipped, bytes overwritten,
-    cut short, or noise put in front); returns the stream and the indices of the damaged frames."""
+DAMAGE = ("flip", "overwrite", "cut", "noise")
+
+
+def damage_frames(frames: list[bytes], rng: random.Random, rate: float = 0.1) -> tuple[bytes, dict[int, tuple[str, bool]]]:
+    """The frames as one stream, a `rate` share of them damaged (a bit flipped, a byte overwritten,
+    cut short, or line noise in place of the first byte); returns the stream and, per damaged
+    frame, how, and whether it still begins with the sync pair (the decoder then sees it, and
+    must count it bad). A frame cut short can take the next frame's first byte for its own
+    last: then it arrives whole and the next one is lost (counted in the sequence gap)."""
+    from plant_sim import protocol as p
+
     out = bytearray()
-    damaged = set()
+    damaged: dict[int, tuple[str, bool]] = {}
     for i, f in enumerate(frames):
         if rng.random() >= rate:
             out += f
             continue
-        damaged.add(i)
         b = bytearray(f)
         how = rng.randrange(4)
         if how == 0:
@@ -248,8 +266,10 @@ def damage_frames(frames: list[bytes], rng: random.Random, rate: float = 0.1) ->
             b[at] = (b[at] + rng.randrange(1, 256)) & 0xFF
         elif how == 2:
             b = b[:rng.randrange(len(b))]
-        else:  # line noise before a frame that is then lost as well: its first byte goes
+        else:  # line noise in place of the frame's first byte (noise that ends in 0xA5 would restore it)
             b = bytearray(rng.randrange(256) for _ in range(rng.randrange(1, 40))) + b[1:]
+            b[-len(f)] = b[-len(f)] if b[-len(f)] != 0xA5 else 0x00
+        damaged[i] = (DAMAGE[how], bytes(b[:2]) == p.SYNC)
         out += b
     return bytes(out), damaged
 
@@ -261,3 +281,60 @@ def random_stream(rng: random.Random, n: int) -> bytes:
         at = rng.randrange(max(1, n - 1))
         out[at:at + 2] = b"\xa5\x5a"
     return bytes(out[:n])
+
+
+class FakeBoard:
+    """The board's end of a real pseudo-terminal, played by a script: it answers HELLO with a
+    HELLO_ACK, then, once `go` is set, writes `stream` in pieces of random size, as a garbling
+    line would."""
+
+    def __init__(self, stream: bytes, rng: random.Random, n_segments: int = 4, ack_seq: int = 0) -> None:
+        import os
+        import threading
+        import tty
+
+        from plant_sim import protocol as p
+
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.port = os.ttyname(self.slave)
+        self.stream, self.rng, self.n = stream, rng, n_segments
+        self.done = threading.Event()
+        self.go = threading.Event()
+        self._stop = threading.Event()
+        self._ack = p.encode(p.HELLO_ACK, ack_seq, p.pack_hello_ack(p.HelloAck(p.VERSION, 0x0100, n_segments, 200, 250)))
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        import os
+        import select
+
+        from plant_sim import protocol as p
+
+        decoder = p.Decoder()
+        while not self._stop.is_set():  # the handshake
+            if select.select([self.master], [], [], 0.05)[0]:
+                if any(f.type == p.HELLO for f in decoder.feed(os.read(self.master, 4096))):
+                    os.write(self.master, self._ack)
+                    break
+        while not self.go.wait(0.05) and not self._stop.is_set():
+            pass
+        at = 0
+        while at < len(self.stream) and not self._stop.is_set():
+            n = self.rng.choice((1, 7, 64, 512, 4096))
+            try:
+                at += os.write(self.master, self.stream[at:at + n])
+            except BlockingIOError:
+                time.sleep(0.001)
+            if select.select([self.master], [], [], 0)[0]:
+                os.read(self.master, 65536)  # the bridge's commands: drained, not answered
+        self.done.set()
+
+    def close(self) -> None:
+        import os
+
+        self._stop.set()
+        self.thread.join(timeout=2.0)
+        os.close(self.master)
+        os.close(self.slave)

@@ -18,6 +18,7 @@ findable again.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -215,8 +216,8 @@ class SerialBackend:
             try:
                 if f.type == p.SENSOR:
                     s = p.unpack_sensor(f.payload)
-                    if len(s.angles) != self.n:
-                        self.decoder.bad_frames += 1
+                    if len(s.angles) != self.n or not all(math.isfinite(a) for a in s.angles):
+                        self.decoder.bad_frames += 1  # a frame intact on the line, but not a reading
                         continue
                     self.sensor = s
                     now = time.monotonic()
@@ -226,8 +227,10 @@ class SerialBackend:
                     self.stats.board_flags = s.status
                 elif f.type == p.BODY:
                     pos = np.array(p.unpack_body(f.payload))
-                    if len(pos) == self.n_masses:
-                        self.positions = pos
+                    if len(pos) != self.n_masses:
+                        self.decoder.bad_frames += 1
+                        continue
+                    self.positions = pos
                 elif f.type == p.STATUS:
                     self.stats.board_flags, self.stats.board_bad_frames, _ = p.unpack_status(f.payload)
             except p.ProtocolError:
