@@ -28,59 +28,21 @@ def small_recording(tmp_path_factory):
     return path
 
 
-def _baseline(path: Path) -> dict:
-    out = {}
-    for tool in ("info", "analyze"):
-        o = fz.run_cli([tool, str(path), "--json"])
-        assert o.code == 0, o.stderr
-        got = json.loads(o.stdout)
-        got.pop("path", None), got.pop("config", None)
-        out[tool] = got
-    return out
-
-
-def check_damaged_recording(original: Path, data: bytes, lay: fz.Layout, base: dict, bad: Path, fixed: Path,
-                            kind: str) -> Counter:
-    """Run info, analyze and recover on one damaged copy; every outcome is right or a clean error."""
-    bad.write_bytes(data)
-    seen: Counter = Counter()
-    for tool in ("info", "analyze", "recover"):
-        argv = [tool, str(bad), "--json"] + ([] if tool != "recover" else [str(fixed)])
-        if tool == "recover":
-            argv = [tool, str(bad), str(fixed), "--json"]
-        o = fz.run_cli(argv, timeout=30)
-        assert not o.crash, f"{tool} on a {kind} copy crashed:\n{o.crash}"
-        assert not o.hang, f"{tool} on a {kind} copy hung"
-        seen[(tool, o.code)] += 1
-        if o.code != 0:
-            assert o.clean_error, (tool, kind, o.code, o.stderr)
-        expected = fz.intact_messages(lay, data) if tool == "recover" else None
-        if tool == "recover" and o.code != 0:
-            assert not expected, f"recover refused a {kind} copy with {sum(expected.values())} intact messages"
-        elif tool == "recover":
-            got = fz.read_messages(fixed)
-            missing = expected - got
-            assert not missing, f"recover lost {sum(missing.values())} intact messages of a {kind} copy"
-            assert set(got) <= set(lay.messages), f"recover invented messages from a {kind} copy"
-            assert sum(json.loads(o.stdout)["counts"].values()) == sum(got.values())
-        elif o.code == 0:  # an answer: the right one (the same as from the intact file)
-            answer = json.loads(o.stdout)
-            answer.pop("path", None), answer.pop("config", None)
-            assert answer == base[tool], f"{tool} gave a wrong answer for a {kind} copy"
-    return seen
-
-
 def test_damaged_recordings_get_the_right_answer_or_one_clear_line(small_recording, tmp_path):
     data = small_recording.read_bytes()
-    lay, base = fz.layout(data), _baseline(small_recording)
+    lay, base = fz.layout(data), fz.baseline(small_recording)
     rng = random.Random(11)
     seen: Counter = Counter()
     kinds: Counter = Counter()
+    bad, fixed = tmp_path / "bad.mcap", tmp_path / "fixed.mcap"
     for i in range(48):
-        kind, bad = fz.mutate_recording(data, rng, kind=fz.MUTATIONS[i % len(fz.MUTATIONS)])
+        kind, damaged = fz.mutate_recording(data, rng, kind=fz.MUTATIONS[i % len(fz.MUTATIONS)])
         kinds[kind.split("-")[0]] += 1
-        seen += check_damaged_recording(small_recording, bad, lay, base, tmp_path / "bad.mcap",
-                                        tmp_path / "fixed.mcap", kind)
+        bad.write_bytes(damaged)
+        for tool in fz.RECORDING_TOOLS:
+            o = fz.try_recording(tool, bad, fixed)
+            assert fz.judge_recording(tool, o, damaged, lay, base, fixed) == [], (i, kind, tool)
+            seen[(tool, o.code)] += 1
     # the campaign reached both outcomes of every tool, and every kind of damage
     assert seen[("info", 0)] and seen[("info", 2)] and seen[("analyze", 0)] and seen[("analyze", 2)]
     assert seen[("recover", 0)] >= 45 and set(kinds) == set(fz.MUTATIONS)
@@ -129,38 +91,14 @@ def test_replay_of_damaged_recordings_is_complete_or_one_clear_line(small_record
 # --------------------------------------------------------------------------- the serial protocol
 
 
-def _decode_in_pieces(stream: bytes, rng: random.Random) -> tuple[p.Decoder, list[p.Frame]]:
-    d, got, i = p.Decoder(), [], 0
-    while i < len(stream):
-        n = rng.choice((1, 3, 64, 1000))
-        got += d.feed(stream[i:i + n])
-        i += n
-    got += d.feed(b"\x00" * (p.MAX_PAYLOAD + 16))  # lets a frame that claimed more bytes than came fail
-    return d, got
-
-
-def check_decoded(frames: list[bytes], damaged: dict, got: list[p.Frame], bad: int, lost: int) -> None:
-    """What a decoder (or the bridge) gave back from a damaged stream of `frames`."""
-    sent = {(f[3], int.from_bytes(f[4:6], "little"), f[8:-2]): k for k, f in enumerate(frames)}
-    idx = [sent.get((f.type, f.seq, f.payload)) for f in got]
-    assert None not in idx, "a frame came out that was never sent"
-    assert idx == sorted(idx) and len(set(idx)) == len(idx)
-    borrowed = {k + 1 for k, (how, _) in damaged.items() if how == "cut" and k in idx}  # see damage_frames
-    must = [k for k in range(len(frames)) if k not in damaged and k not in borrowed]
-    assert set(must) <= set(idx), "an intact frame was not delivered"
-    if idx:
-        assert lost == (idx[-1] - idx[0] + 1) - len(idx), "lost frames not counted"
-    assert bad >= sum(sync and k not in idx and k not in borrowed for k, (_, sync) in damaged.items())
-
-
 def test_damaged_frame_streams_deliver_exactly_the_intact_frames_and_count_the_rest():
     rng = random.Random(7)
     total = Counter()
     for trial in range(60):
         frames = fz.frame_stream(rng, 200, seq0=rng.randrange(1 << 16))
         stream, damaged = fz.damage_frames(frames, rng, rate=(0.01, 0.1, 0.5)[trial % 3])
-        d, got = _decode_in_pieces(stream, rng)
-        check_decoded(frames, damaged, got, d.bad_frames, d.lost_frames)
+        d, got = fz.decode_in_pieces(stream, rng)
+        assert fz.judge_decoded(frames, damaged, got, d.bad_frames, d.lost_frames) == [], trial
         total.update(frames=len(frames), damaged=len(damaged), bad=d.bad_frames, lost=d.lost_frames)
     assert total["damaged"] > 1000 and total["bad"] > 0 and total["lost"] >= total["damaged"] * 0.9
 
@@ -203,7 +141,7 @@ def test_the_bridge_over_a_real_pty_takes_only_intact_readings_and_counts_the_re
         board.close()
     assert board.done.is_set()
     frames_after_ack = [f for f in got if f.type != p.HELLO_ACK]
-    check_decoded(frames, damaged, frames_after_ack, hw.decoder.bad_frames, hw.decoder.lost_frames)
+    assert fz.judge_decoded(frames, damaged, frames_after_ack, hw.decoder.bad_frames, hw.decoder.lost_frames) == []
     hostile = [f for f in frames_after_ack if f.type == p.SENSOR and (
         len(p.unpack_sensor(f.payload).angles) != 4 or not all(map(math.isfinite, p.unpack_sensor(f.payload).angles)))]
     assert hostile, "the stream carried no intact-but-invalid readings"

@@ -171,6 +171,61 @@ def intact_messages(orig: Layout, mutated: bytes) -> Counter:
     return out
 
 
+RECORDING_TOOLS = ("info", "analyze", "recover")
+
+
+def baseline(path: str | Path) -> dict:
+    """What info and analyze say about the intact file (the right answers)."""
+    out = {}
+    for tool in ("info", "analyze"):
+        o = run_cli([tool, str(path), "--json"])
+        if o.code != 0:
+            raise RuntimeError(f"{tool} {path}: {o.stderr}")
+        out[tool] = _answer(o.stdout)
+    return out
+
+
+def _answer(stdout: str) -> dict:
+    import json
+
+    got = json.loads(stdout)
+    got.pop("path", None), got.pop("config", None)
+    return got
+
+
+def try_recording(tool: str, bad: Path, fixed: Path, timeout: float = 30.0) -> Outcome:
+    argv = [tool, str(bad), str(fixed), "--json"] if tool == "recover" else [tool, str(bad), "--json"]
+    return run_cli(argv, timeout=timeout)
+
+
+def judge_recording(tool: str, o: Outcome, data: bytes, lay: Layout, base: dict, fixed: Path) -> list[str]:
+    """What is wrong with one tool's outcome on one damaged copy: a crash, a hang, an exit that is
+    neither 0 nor one clear line with status 2, a wrong answer (info, analyze: not what the intact
+    file gives), or (recover) an intact message left behind or one given back that was never written."""
+    import json
+
+    if o.crash:
+        return ["crash: " + o.crash.strip().splitlines()[-1]]
+    if o.hang:
+        return ["hang"]
+    if o.code != 0 and not o.clean_error:
+        return [f"exit {o.code} with {o.stderr!r}"]
+    if tool != "recover":
+        return [] if o.code != 0 or _answer(o.stdout) == base[tool] else ["wrong answer"]
+    expected = intact_messages(lay, data)
+    if o.code != 0:
+        return [f"refused, with {sum(expected.values())} intact messages"] if expected else []
+    got = read_messages(fixed)
+    problems = []
+    if expected - got:
+        problems.append(f"lost {sum((expected - got).values())} intact messages")
+    if not set(got) <= set(lay.messages):
+        problems.append(f"invented {len(set(got) - set(lay.messages))} messages")
+    if sum(json.loads(o.stdout)["counts"].values()) != sum(got.values()):
+        problems.append("counts differ from the file written")
+    return problems
+
+
 def read_messages(path: str | Path) -> Counter:
     """Every message of a complete file, by an independent reader (mcap's, CRCs checked)."""
     from mcap.reader import make_reader
@@ -272,6 +327,44 @@ def damage_frames(frames: list[bytes], rng: random.Random, rate: float = 0.1) ->
         damaged[i] = (DAMAGE[how], bytes(b[:2]) == p.SYNC)
         out += b
     return bytes(out), damaged
+
+
+def decode_in_pieces(stream: bytes, rng: random.Random):
+    """Feed a stream to a fresh decoder in pieces of random size, then enough zeros to let a frame
+    that claimed more bytes than came fail; returns the decoder and the frames."""
+    from plant_sim import protocol as p
+
+    d, got, i = p.Decoder(), [], 0
+    while i < len(stream):
+        n = rng.choice((1, 3, 64, 1000))
+        got += d.feed(stream[i:i + n])
+        i += n
+    got += d.feed(b"\x00" * (p.MAX_PAYLOAD + 16))
+    return d, got
+
+
+def judge_decoded(frames: list[bytes], damaged: dict, got: list, bad: int, lost: int) -> list[str]:
+    """What is wrong with the frames a decoder (or the bridge) gave back from a damaged stream of
+    `frames`: a frame that was never sent (invented), out of order or twice, an intact frame not
+    delivered, lost frames not counted in the sequence gap, or damaged frames it saw not counted bad."""
+    sent = {(f[3], int.from_bytes(f[4:6], "little"), f[8:-2]): k for k, f in enumerate(frames)}
+    idx = [sent.get((f.type, f.seq, f.payload)) for f in got]
+    problems = []
+    if None in idx:
+        problems.append(f"invented {idx.count(None)} frames")
+        idx = [k for k in idx if k is not None]
+    if idx != sorted(set(idx)):
+        problems.append("frames out of order or repeated")
+    borrowed = {k + 1 for k, (how, _) in damaged.items() if how == "cut" and k in idx}  # see damage_frames
+    must = {k for k in range(len(frames)) if k not in damaged and k not in borrowed}
+    if must - set(idx):
+        problems.append(f"{len(must - set(idx))} intact frames not delivered")
+    if idx and lost != (idx[-1] - idx[0] + 1) - len(idx):
+        problems.append(f"lost_frames {lost}, but {(idx[-1] - idx[0] + 1) - len(idx)} missing")
+    seen_bad = sum(sync and k not in idx and k not in borrowed for k, (_, sync) in damaged.items())
+    if bad < seen_bad:
+        problems.append(f"bad_frames {bad} < {seen_bad} damaged frames the decoder saw")
+    return problems
 
 
 def random_stream(rng: random.Random, n: int) -> bytes:
