@@ -12,6 +12,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>caterpillar_msgs</exec_depend>
+  <exec_depend>segment_controller</exec_depend>  <!-- segment_controller.inputs: what a node accepts of the exchange messages -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

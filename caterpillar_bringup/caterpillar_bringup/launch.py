@@ -11,6 +11,7 @@ launcher prints the line that says why and names the node.
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import random
 import re
@@ -206,7 +207,9 @@ class Monitor:
     plant_state: str = ""  # waiting | running | complete, from the plant's status
     plant_heard: float | None = None  # monotonic time of its last status
     plant_tick: int = -1
-    foreign_plants: set = field(default_factory=set)  # run ids of other runs' plants heard here
+    plant_stats: dict[str, float] = field(default_factory=dict)  # the numbers of the plant's last status
+    foreign_plants: set = field(default_factory=set)  # run ids of other runs' plants heard here (at most 16)
+    inputs: dict[str, dict[str, int]] = field(default_factory=dict)  # refused inputs by node and reason
     first_wall: float | None = None  # monotonic time of the first and last body state
     last_wall: float | None = None
     foreign: int = 0
@@ -257,15 +260,14 @@ class Monitor:
             self.last_tick, self.last = msg.tick, msg
 
     def _on_diagnostics(self, msg) -> None:
+        """This run's statuses (their run_id value): the plant's loop, and any node's refused inputs."""
         for status in msg.status:
-            if not status.name.startswith(f"{NAMESPACE}/plant"):
-                continue
             values = {kv.key: kv.value for kv in status.values}
+            node, is_plant = status.name.split(":")[0], status.name.startswith(f"{NAMESPACE}/plant")
             if values.get("run_id", "") != self.run_id:
-                self.foreign_plants.add(values.get("run_id", ""))
+                if is_plant and len(self.foreign_plants) < 16:  # bounded, whatever a publisher sends
+                    self.foreign_plants.add(values.get("run_id", ""))
                 continue
-            self.plant_heard = time.monotonic()
-            self.plant_state = values.pop("state", "")
             values.pop("run_id", None)
             stats = {}
             for k, v in values.items():
@@ -273,9 +275,17 @@ class Monitor:
                     stats[k] = float(v)
                 except ValueError:
                     pass
-            self.plant_tick = int(stats.get("ticks", -1))
-            if "jitter_p99_ms" in stats:
-                self.diagnostics = stats
+            if is_plant:
+                self.plant_heard = time.monotonic()
+                self.plant_state = values.get("state", "")
+                self.plant_tick = int(stats["ticks"]) if math.isfinite(stats.get("ticks", math.nan)) else -1
+                self.plant_stats = stats
+                if "jitter_p99_ms" in stats:
+                    self.diagnostics = stats
+            dropped = {k[len("dropped_"):]: int(v) for k, v in stats.items()
+                       if k.startswith("dropped_") and math.isfinite(v) and v}
+            if dropped or node in self.inputs:
+                self.inputs[node] = dropped
 
     def other_nodes(self) -> list[str]:
         return [f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()
@@ -563,11 +573,14 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
         if monitor.foreign:
             print(f"caterpillar launch: warning: {monitor.foreign} body states of another run on domain "
                   f"{spec.domain} were ignored", file=sys.stderr)
+        deadline = time.monotonic() + 2.0  # the plant's last status (lockstep: sent at the end, with every tick)
+        while (monitor.plant_tick < n_ticks or (spec.realtime and monitor.diagnostics is None)) \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
         if spec.realtime:
-            deadline = time.monotonic() + 2.0
-            while monitor.diagnostics is None and time.monotonic() < deadline:
-                time.sleep(0.05)
             summary["realtime"] = monitor.diagnostics
+        summary["inputs"] = {"dropped": monitor.inputs, **{k: int(v) for k, v in monitor.plant_stats.items()
+                                                           if k in ("refused_set_grip", "duplicated_topics")}}
         span = monitor.last_wall - monitor.first_wall
         summary["timing"] = {"startup_s": monitor.first_wall - t_launch, "run_wall_s": span,
                              "ticks_per_s": n_ticks / span if span > 0 else float("nan"),

@@ -29,7 +29,6 @@ import argparse
 import collections
 import json
 import contextlib
-import math
 import signal
 import sys
 import threading
@@ -53,6 +52,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 from caterpillar_msgs.msg import BodyState, SegmentPhase, SegmentShear
 from caterpillar_msgs.srv import SetGrip
 
+from segment_controller import inputs  # what a node accepts of the exchange messages (pure, shared)
+
 from . import chain
 from .backend import BodyReading, SimulatedChain
 from .errors import ParameterError
@@ -66,7 +67,7 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE = 3, 4, 5
+EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE, EXIT_MIXED = 3, 4, 5, 6
 STALE_TICKS = 5  # real time: an input older than this many control periods counts the tick as lost
 
 
@@ -165,12 +166,17 @@ class PlantNode(Node):
         self.complete = False  # the run reached `duration`: the spin loop ends (not an exception: rclpy logs those)
         self.started = False
         self.ready = False
-        self.phases: dict[int, dict[int, tuple[float, float]]] = {}
+        self.buffer = inputs.TickBuffer()  # lockstep phases by tick and segment (bounded)
         self.latest: dict[int, tuple[float, float]] = {}
         self.latest_at: dict[int, float] = {}  # when each segment's latest phase arrived (monotonic)
         self.heard: set[int] = set()  # segments a phase of this run came from
-        self.rejected = 0
-        self.foreign: dict[str, int] = {}  # messages of another run, by its run id
+        self.drops = inputs.Drops()  # refused inputs by reason (foreign: another run's), on /diagnostics
+        self.refused_grips = 0
+        self.max_length = params.max_length
+        own = [s.topic_name for s in self.phase_subs] + [p.topic_name for p in self.shear_pubs] + [
+            self.state_pub.topic_name, self.marker_pub.topic_name] + ([self.clock_pub.topic_name] if self.clock_pub else [])
+        self.watch = inputs.PublisherWatch(own)
+        self._next_graph_check = 0.0
         self.t_start = time.monotonic()
         self.last_progress = time.monotonic()
         # jitter percentiles over the last 10,000 ticks; the maximum over the run
@@ -201,9 +207,10 @@ class PlantNode(Node):
                    if k not in self.heard and self.phase_subs[k].topic_name.rsplit("/", 1)[0] not in unseen]
         if unheard:
             line = f"no phase of run {self.run_id!r} on {', '.join(unheard)}"
-            if self.foreign:
-                line += (" (refused the messages of run" + ("s " if len(self.foreign) > 1 else " ")
-                         + ", ".join(repr(r) for r in sorted(self.foreign))
+            foreign = self.drops.foreign_runs
+            if foreign:
+                line += (" (refused the messages of run" + ("s " if len(foreign) > 1 else " ")
+                         + ", ".join(repr(r) for r in sorted(foreign))
                          + ": a node started from another or an old run file?)")
             missing.append(line)
         missing += [p.topic_name + f" (fewer than {1 + obs} subscribers)" for p in self.shear_pubs
@@ -223,6 +230,9 @@ class PlantNode(Node):
 
     def _watch(self) -> None:
         now = time.monotonic()
+        if now >= self._next_graph_check:
+            self._next_graph_check = now + 1.0
+            self._check_graph(now)
         if not self.ready:
             if not self.missing_peers():
                 self.ready = True
@@ -237,33 +247,46 @@ class PlantNode(Node):
         # the first ticks may wait for segment-to-segment discovery the plant cannot see
         limit = self.timeout if self.tick >= 3 else self.startup_timeout
         if self.mode == "lockstep" and now - self.last_progress > limit:
-            have = self.phases.get(self.tick, {})
+            have = self.buffer.get(self.tick)
             missing = [self.phase_subs[k].topic_name for k in range(self.K) if k not in have]
+            dropped = (f" ({self.drops.total} inputs dropped: "
+                       + ", ".join(f"{n} {r}" for r, n in self.drops.by_reason.items() if n) + ")") if self.drops.total else ""
             raise PlantFailure(f"{self.get_fully_qualified_name()}: no input on {', '.join(missing)} "
-                               f"for tick {self.tick} within {limit:g} s", EXIT_TIMEOUT)
+                               f"for tick {self.tick} within {limit:g} s{dropped}", EXIT_TIMEOUT)
+
+    def publishers(self, topic: str) -> list[str]:
+        return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.get_publishers_info_by_topic(topic)]
+
+    def _check_graph(self, now: float) -> None:
+        """Publishers on the topics of one node, by name: a second one is reported (by itself not an
+        error: another run's messages are told apart by run id, and a killed node stays in the
+        graph until its lease runs out; conflicting values for one tick end a lockstep run)."""
+        for topic in self.watch.topics:
+            names = self.publishers(topic) if self.count_publishers(topic) > 1 else []
+            if self.watch.update(topic, names, now) is not None:
+                self.get_logger().warning(f"{self.watch.describe(topic)}: a topic of one node; another run's "
+                                          "messages are dropped by run id, conflicting ones end a lockstep run")
 
     # ------------------------------------------------------------------ inputs
     def _on_phase(self, msg: SegmentPhase, k: int) -> None:
-        if msg.run_id != self.run_id:  # another run on this domain, or a node started from an old run file
-            self.foreign[msg.run_id] = self.foreign.get(msg.run_id, 0) + 1
-            self.get_logger().warning(
-                f"refused a phase of run {msg.run_id!r} on {self.phase_subs[k].topic_name} (this run is "
-                f"{self.run_id!r}): another run on this domain, or a node started from an old run file",
-                throttle_duration_sec=1.0)
-            return
-        if not (math.isfinite(msg.theta) and math.isfinite(msg.resting_length) and msg.resting_length > 0):
-            self.rejected += 1
-            self.get_logger().warning(
-                f"dropped a bad phase (theta={msg.theta}, L={msg.resting_length}) on "
-                f"{self.phase_subs[k].topic_name} for tick {msg.tick}", throttle_duration_sec=1.0)
+        why = inputs.check_phase(msg, self.run_id, k, self.max_length)
+        if why is None and self.mode == "lockstep":
+            why = self.buffer.put(msg.tick, k, (msg.theta, msg.resting_length))
+        if why:
+            topic = self.phase_subs[k].topic_name
+            self.drops.add(why, topic, msg.run_id)
+            self.get_logger().warning(f"dropped a phase on {topic} for tick {msg.tick} (at tick {self.tick}): {why} "
+                                      f"({self.drops.total} dropped so far)", throttle_duration_sec=1.0)
+            if why == "conflict":  # two publishers mix in: fail rather than integrate a mix
+                self.watch.update(topic, self.publishers(topic), time.monotonic())  # who, as of now
+                raise PlantFailure(f"{self.get_fully_qualified_name()}: {self.watch.describe(topic)} sent different "
+                                   f"values for tick {msg.tick}: refusing to integrate a mix", EXIT_MIXED)
             return
         self.latest[k] = (msg.theta, msg.resting_length)
         self.latest_at[k] = time.monotonic()
         self.heard.add(k)
-        if self.mode == "lockstep" and msg.tick >= self.tick:
-            self.phases.setdefault(msg.tick, {})[k] = (msg.theta, msg.resting_length)
-            if self.ready:
-                self._lockstep()
+        if self.mode == "lockstep" and self.ready:
+            self._lockstep()
 
     def _on_set_grip(self, req: SetGrip.Request, res: SetGrip.Response) -> SetGrip.Response:
         try:
@@ -273,6 +296,9 @@ class PlantNode(Node):
             self.get_logger().info(res.message)
         except ParameterError as exc:
             res.success, res.message = False, str(exc)
+            self.refused_grips += 1
+            self.get_logger().warning(f"refused set_grip: {exc} ({self.refused_grips} refused so far)",
+                                      throttle_duration_sec=1.0)
         return res
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -295,8 +321,8 @@ class PlantNode(Node):
     def _lockstep(self) -> None:
         while not self.complete:
             n = self.tick
-            got = self.phases.get(n)
-            if got is None or len(got) < self.K:
+            got = self.buffer.get(n)
+            if len(got) < self.K:
                 return
             theta = np.array([got[k][0] for k in range(self.K)])
             L = np.array([got[k][1] for k in range(self.K)])
@@ -306,7 +332,6 @@ class PlantNode(Node):
                 self._publish_shear(self.backend.read(), 0, 0.0)
             reading = self.backend.read()
             self._publish_state(reading, n, n * self.dt, theta)
-            del self.phases[n]
             self.last_progress = time.monotonic()
             if self.n_ticks and n >= self.n_ticks:
                 self.complete = True
@@ -314,6 +339,7 @@ class PlantNode(Node):
             self.backend.write(L)
             self.backend.update(self.dt)
             self.tick = n + 1
+            self.buffer.advance(self.tick)
             self._publish_shear(self.backend.read(), n + 1, (n + 1) * self.dt)
 
     # ------------------------------------------------------------------ realtime
@@ -378,9 +404,14 @@ class PlantNode(Node):
                 "jitter_p50_ms": float(np.percentile(j, 50) * 1e3), "jitter_p99_ms": float(np.percentile(j, 99) * 1e3),
                 "jitter_max_ms": float(self.rt["max"] * 1e3)}
 
+    def input_stats(self) -> dict:
+        """The refused inputs by reason, the refused set_grip calls, the duplicated topics."""
+        return {**{f"dropped_{r}": n for r, n in self.drops.by_reason.items()},
+                "refused_set_grip": self.refused_grips, "duplicated_topics": len(self.watch.duplicates)}
+
     def _publish_diagnostics(self) -> None:
-        """The run's state once a second and at the end: run id, tick, state, and in real time
-        the control loop's late and missed ticks and jitter."""
+        """The run's state once a second and at the end: run id, tick, state, the refused inputs,
+        and in real time the control loop's late and missed ticks and jitter."""
         state = "complete" if self.complete else ("running" if self.ready else "waiting")
         stats = {"run_id": self.run_id, "state": state}
         if self.mode == "realtime":
@@ -390,11 +421,18 @@ class PlantNode(Node):
         else:
             stats["ticks"] = self.tick
             level, message = DiagnosticStatus.OK, f"lockstep, tick {self.tick}"
-        if self.foreign:
-            stats["foreign"] = sum(self.foreign.values())
+        if self.drops.by_reason["foreign"]:
+            stats["foreign"] = self.drops.by_reason["foreign"]
+        stats.update(self.input_stats())
+        if self.drops.total:
+            level = max(level, DiagnosticStatus.WARN)
+            message = f"{message}; {self.drops.total} inputs dropped"
         message = f"{state}; {message}"
         if self.link_down:
             level, message = DiagnosticStatus.ERROR, f"link down, reconnecting; {message}"
+        self._publish_status(level, message, stats)
+
+    def _publish_status(self, level, message: str, stats: dict) -> None:
         status = DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name()}: control loop",
                                   message=message,
                                   hardware_id=self.backend.hardware_id,
@@ -510,8 +548,13 @@ def main(args=None) -> None:
                     ex.spin_once(timeout_sec=0.1)
                 if node.complete:
                     node.get_logger().info(f"run complete at tick {node.tick}")
+                    node._publish_diagnostics()  # the final counts, for the launcher's summary
                     node.flush()
                     print("published " + json.dumps(dict(node.published)), file=sys.stderr, flush=True)
+                    if node.drops.total or node.refused_grips:
+                        print("dropped " + json.dumps({"/caterpillar/plant": node.drops.by_topic,
+                                                       "refused_set_grip": node.refused_grips}),
+                              file=sys.stderr, flush=True)
             except PlantFailure as exc:
                 node.get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)

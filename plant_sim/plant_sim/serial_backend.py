@@ -29,6 +29,9 @@ from .backend import BodyReading
 from .errors import ParameterError
 
 
+RATE_MAX = 60.0  # rad/s
+
+
 class HardwareError(RuntimeError):
     """The board is absent, incompatible or silent; the message names the port."""
 
@@ -49,6 +52,13 @@ class Calibration:
     angle_max: list[float]
     offset: list[float]  # per sensor: reading at zero shear (counts)
     gain: list[float]  # per sensor: counts per g cm s^-2
+    # per segment: the fastest the motor follows (rad/s); commands change no faster. The default is the
+    # emulated PD motor's, kp / kd x its 6 rad range; the gait needs up to about 25 (robot waveform)
+    rate_max: list[float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.rate_max is None:
+            self.rate_max = [RATE_MAX] * len(self.L_bar)
 
     @classmethod
     def load(cls, path: str, n: int) -> "Calibration":
@@ -57,7 +67,8 @@ class Calibration:
         try:
             data = yaml.safe_load(open(path).read())
             cal = cls(**{k: [float(v) for v in data[k]] for k in
-                         ("L_bar", "radius", "angle_min", "angle_max", "offset", "gain")})
+                         ("L_bar", "radius", "angle_min", "angle_max", "offset", "gain", "rate_max")
+                         if k != "rate_max" or k in data})
         except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
             raise ParameterError("calibration", path, f"cannot read the calibration file: {exc}") from None
         cal.check(n)
@@ -78,12 +89,16 @@ class Calibration:
         return cls([0.5] * n, [0.05] * n, [0.0] * n, [6.0] * n, [2048.0] * n, [400.0] * n)
 
     def check(self, n: int) -> None:
-        for name in ("L_bar", "radius", "angle_min", "angle_max", "offset", "gain"):
+        for name in ("L_bar", "radius", "angle_min", "angle_max", "offset", "gain", "rate_max"):
             values = getattr(self, name)
             if len(values) != n:
                 raise ParameterError(f"calibration.{name}", values, f"needs {n} values (one per segment)")
+            if not all(math.isfinite(v) for v in values):
+                raise ParameterError(f"calibration.{name}", values, "must be finite")
         if any(g == 0 for g in self.gain) or any(r <= 0 for r in self.radius):
             raise ParameterError("calibration", self, "gains must be non-zero and radii > 0")
+        if any(lo > hi for lo, hi in zip(self.angle_min, self.angle_max)) or any(r <= 0 for r in self.rate_max):
+            raise ParameterError("calibration", self, "each angle_min must be <= its angle_max, and rate_max > 0")
 
 
 @dataclass
@@ -97,6 +112,8 @@ class LinkStats:
     board_bad_frames: int = 0  # bad frames the board has received (its last STATUS)
     reconnects: int = 0
     down_s: float = 0.0  # total time the link was down
+    clamped_range: int = 0  # segment commands outside the actuator range, clamped to it
+    clamped_rate: int = 0  # segment commands that changed faster than rate_max, slowed to it
 
 
 class SerialBackend:
@@ -123,6 +140,8 @@ class SerialBackend:
         self.alpha = np.full(self.n_masses, np.nan)  # unknown on hardware: the legs are what they are
         self.t = 0.0
         self.port = None
+        self._last_command: np.ndarray | None = None
+        self._last_command_at = time.monotonic()
         self.down_since: float | None = None  # the link is down (reconnecting) since then
         self.down_reason = ""
         self._next_retry = 0.0
@@ -147,6 +166,7 @@ class SerialBackend:
         self.decoder.reset()
         self.sensor = None
         self.stats.last_sensor_at = None
+        self._last_command = None  # a new connection: the rate limit starts from the sensed angles
         try:
             return self._handshake(handshake_timeout)
         except HardwareError:
@@ -278,8 +298,27 @@ class SerialBackend:
         if L.shape != (self.n,) or not np.all(np.isfinite(L)):
             raise ParameterError("resting_lengths", list(L), f"need {self.n} finite values")
         self._ensure_link()
-        self.send(p.COMMAND, p.pack_command(self.angles_for(L)))
+        self.send(p.COMMAND, p.pack_command(self.limit(L)))
         self.stats.commands += 1
+
+    def limit(self, resting_lengths) -> np.ndarray:
+        """The pulley angles for these lengths, clamped to the actuator range and changed from the last
+        command (or, first, from the sensed angles) no faster than rate_max; both clamps are counted."""
+        c = self.cal
+        raw = (np.asarray(c.L_bar) - np.asarray(resting_lengths, dtype=float)) / np.asarray(c.radius)
+        angles = self.angles_for(resting_lengths)
+        self.stats.clamped_range += int(np.count_nonzero(angles != raw))
+        now = time.monotonic()
+        ref = self._last_command
+        if ref is None and self.sensor is not None:
+            ref = np.array(self.sensor.angles)
+        if ref is not None:
+            step = np.asarray(c.rate_max) * min(max(now - self._last_command_at, 0.001), 0.1)
+            limited = np.clip(angles, ref - step, ref + step)
+            self.stats.clamped_rate += int(np.count_nonzero(limited != angles))
+            angles = limited
+        self._last_command, self._last_command_at = angles, now
+        return angles
 
     def update(self, dt: float) -> None:
         """Real time: take what the board has sent; a silent board is an error (or LinkLost)."""
@@ -322,7 +361,8 @@ class SerialBackend:
     def link_stats(self) -> dict[str, int]:
         """Frames the bridge dropped (bad) or never saw (sequence gaps), and reconnects."""
         return {"bad_frames": self.decoder.bad_frames, "lost_frames": self.decoder.lost_frames,
-                "reconnects": self.stats.reconnects}
+                "reconnects": self.stats.reconnects, "clamped_range": self.stats.clamped_range,
+                "clamped_rate": self.stats.clamped_rate}
 
     def close(self) -> None:
         self._close_port()

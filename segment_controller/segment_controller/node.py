@@ -38,8 +38,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from caterpillar_msgs.msg import SegmentPhase, SegmentShear
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from . import oscillator as osc
+from . import inputs, oscillator as osc
 from .errors import ParameterError
 
 # Reliable, and transient-local so a node that starts (or restarts) late still
@@ -47,12 +48,20 @@ from .errors import ParameterError
 EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_MODES = ("lockstep", "realtime")
-EXIT_TIMEOUT = 3
+EXIT_TIMEOUT, EXIT_MIXED = 3, 6
 WARMUP_TICKS = 3  # a stalled start propagates at most this far through the lockstep chain
 
 
 class InputTimeout(RuntimeError):
     """A lockstep input did not arrive in time; the message names the topic and the tick."""
+
+
+class MixedInputs(RuntimeError):
+    """Two values for one tick of one input (two publishers): the message names the topic and them."""
+
+
+def _nonzero(counts: dict) -> str:
+    return ", ".join(f"{n} {k}" for k, n in counts.items() if n)
 
 
 class SegmentNode(Node):
@@ -99,16 +108,17 @@ class SegmentNode(Node):
         self.run_id = str(g("run_id"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        # inputs by tick (lockstep) and the latest of each (realtime)
-        self.shear: dict[int, float] = {}
-        self.rear: dict[int, float] = {}
-        self.front: dict[int, float] = {}
+        # inputs by tick (lockstep; bounded, see inputs.TickBuffer) and the latest of each (realtime)
+        self.buffer = inputs.TickBuffer()
+        self.buffer.advance(self.tick)
         self.latest = {"shear": 0.0, "rear": None, "front": None}
-        self.rejected = 0
-        self.foreign: dict[str, int] = {}  # messages of another run, by its run id
+        self.drops = inputs.Drops()  # refused inputs by reason (foreign: another run's), on /diagnostics
         self.published = 0
+        self.diag_pub = None  # created on the first refused input: a clean run's graph is unchanged
+        self._diag_sent = -1
 
         self.pub = self.create_publisher(SegmentPhase, "phase", EXCHANGE_QOS)
+        self.sources = {"shear": self.k, "rear": self.k - 1, "front": self.k + 1}  # whose message each input is
         self.subs = {"shear": self.create_subscription(SegmentShear, "shear", self._on_shear, EXCHANGE_QOS)}
         if self.has_rear:
             self.subs["rear"] = self.create_subscription(
@@ -121,6 +131,9 @@ class SegmentNode(Node):
         self.last_progress = self.last_shear = time.monotonic()
         if self.tick:
             self.get_logger().info(f"resumed at tick {self.tick}")
+        own = [self.pub.topic_name] + [sub.topic_name for sub in self.subs.values()]
+        self.watch = inputs.PublisherWatch(own)
+        self.create_timer(1.0, self._check_graph, clock=steady)
         self.create_timer(min(0.5, self.timeout / 4), self._check_timeout, clock=steady)
         if self.mode == "realtime":
             self.create_timer(self.dt, self._realtime_tick, clock=steady)
@@ -157,57 +170,81 @@ class SegmentNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ inputs
-    def _finite(self, value: float, what: str, tick: int) -> bool:
-        if math.isfinite(value):
-            return True
-        self.rejected += 1
-        self.get_logger().warning(f"dropped a non-finite value {value} on {what} for tick {tick}",
-                                  throttle_duration_sec=1.0)
-        return False
-
-    def _ours(self, msg, what: str) -> bool:
-        """Another run on the same domain (or an old run file) is never integrated."""
-        if msg.run_id == self.run_id:
-            return True
-        self.foreign[msg.run_id] = self.foreign.get(msg.run_id, 0) + 1
-        self.get_logger().warning(f"dropped a message of run {msg.run_id!r} on {what} (this run is "
-                                  f"{self.run_id!r}): another run on this domain, or an old run file",
-                                  throttle_duration_sec=1.0)
-        return False
+    def _refuse(self, why: str, side: str, msg, detail: str = "") -> None:
+        topic = self.subs[side].topic_name
+        self.drops.add(why, topic, msg.run_id)
+        self.get_logger().warning(f"dropped a message on {topic} for tick {msg.tick}: {why}{detail} "
+                                  f"({self.drops.total} dropped so far)", throttle_duration_sec=1.0)
+        if why == "conflict" and self.mode == "lockstep":  # two publishers mix in: fail rather than integrate
+            self.watch.update(topic, self.publishers(topic), time.monotonic())  # who, as of now
+            raise MixedInputs(f"{self.get_fully_qualified_name()}: {self.watch.describe(topic)} sent "
+                              f"different values for tick {msg.tick}: refusing to integrate a mix")
 
     def _on_shear(self, msg: SegmentShear) -> None:
-        if not self._ours(msg, self.subs["shear"].topic_name):
-            return
-        if not self._finite(msg.shear, self.subs["shear"].topic_name, msg.tick):
-            return
+        why = inputs.check_shear(msg, self.run_id, self.sources["shear"])
+        if why:
+            return self._refuse(why, "shear", msg)
         self.latest["shear"] = msg.shear
         self.last_shear = time.monotonic()
         if not self.running:
             self.running = True
             self.last_progress = time.monotonic()
-        if self.mode == "lockstep" and msg.tick >= self.tick:
-            self.shear[msg.tick] = msg.shear
+        if self.mode == "lockstep":
+            why = self.buffer.put(msg.tick, "shear", msg.shear)
+            if why:
+                return self._refuse(why, "shear", msg, f" (this node is at tick {self.tick})")
             self._advance()
 
     def _on_phase(self, msg: SegmentPhase, side: str) -> None:
-        if not self._ours(msg, self.subs[side].topic_name):
-            return
-        if not self._finite(msg.theta, self.subs[side].topic_name, msg.tick):
-            return
+        why = inputs.check_phase(msg, self.run_id, self.sources[side])
+        if why:
+            return self._refuse(why, side, msg)
         self.latest[side] = msg.theta
-        if self.mode == "lockstep" and msg.tick >= self.tick:
-            getattr(self, side)[msg.tick] = msg.theta
+        if self.mode == "lockstep":
+            why = self.buffer.put(msg.tick, side, msg.theta)
+            if why:
+                return self._refuse(why, side, msg, f" (this node is at tick {self.tick})")
             self._advance()
+
+    def publishers(self, topic: str) -> list[str]:
+        return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.get_publishers_info_by_topic(topic)]
+
+    def _check_graph(self) -> None:
+        """Publishers on this node's topics, by name: a second one is reported (not an error by
+        itself: another run's are told apart by run id, and a killed node's stays in the graph a while)."""
+        now = time.monotonic()
+        for topic in self.watch.topics:
+            names = self.publishers(topic) if self.count_publishers(topic) > 1 else []
+            dup = self.watch.update(topic, names, now)
+            if dup is not None:
+                self.get_logger().warning(f"{self.watch.describe(topic)}: a topic of one node; "
+                                          "another run's messages are dropped by run id, conflicting ones end a lockstep run")
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        """This node's refused inputs on /diagnostics, once a second from the first one on (and at the end)."""
+        if self.drops.total == 0:
+            return
+        if self.diag_pub is None:
+            self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        values = [KeyValue(key="run_id", value=self.run_id), KeyValue(key="tick", value=str(self.tick))]
+        values += [KeyValue(key=f"dropped_{r}", value=str(n)) for r, n in self.drops.by_reason.items()]
+        status = DiagnosticStatus(level=DiagnosticStatus.WARN, name=f"{self.get_fully_qualified_name()}: inputs",
+                                  message=f"{self.drops.total} inputs dropped", hardware_id=self.pub.topic_name,
+                                  values=values)
+        self.diag_pub.publish(DiagnosticArray(status=[status]))
 
     # ------------------------------------------------------------------ ticks
     def _advance(self) -> None:
         while True:
             n = self.tick
-            if n not in self.shear or (self.has_rear and n not in self.rear) or (self.has_front and n not in self.front):
+            got = self.buffer.get(n)
+            if "shear" not in got or (self.has_rear and "rear" not in got) or (self.has_front and "front" not in got):
                 return
-            self.theta = float(osc.step(self.theta, self.rear.pop(n, None), self.front.pop(n, None),
-                                        self.shear.pop(n), self.dt, self.params))
+            self.theta = float(osc.step(self.theta, got.get("rear"), got.get("front"), got["shear"], self.dt,
+                                        self.params))
             self.tick = n + 1
+            self.buffer.advance(self.tick)
             self.last_progress = time.monotonic()
             self._publish()
 
@@ -220,12 +257,8 @@ class SegmentNode(Node):
         self._publish()
 
     def missing_inputs(self) -> list[str]:
-        n = self.tick
-        missing = [] if n in self.shear else [self.subs["shear"].topic_name]
-        for side in ("rear", "front"):
-            if side in self.subs and n not in getattr(self, side):
-                missing.append(self.subs[side].topic_name)
-        return missing
+        got = self.buffer.get(self.tick)
+        return [sub.topic_name for side, sub in self.subs.items() if side not in got]
 
     def _check_timeout(self) -> None:
         if self.mode == "realtime":  # the latest inputs are used; only the plant going silent stops a node
@@ -247,13 +280,14 @@ class SegmentNode(Node):
             limit = self.timeout
         if waited > limit:
             missing = ", ".join(self.missing_inputs())
+            dropped = f" ({self.drops.total} inputs dropped: {_nonzero(self.drops.by_reason)})" if self.drops.total else ""
             raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
-                               f"within {limit:g} s" + self._foreign_hint())
+                               f"within {limit:g} s{dropped}" + self._foreign_hint())
 
     def _foreign_hint(self) -> str:
-        if not self.foreign:
+        if not self.drops.foreign_runs:
             return ""
-        runs = ", ".join(repr(r) for r in sorted(self.foreign))
+        runs = ", ".join(repr(r) for r in sorted(self.drops.foreign_runs))
         return f"; it heard (and dropped) messages of run {runs}, this node is of run {self.run_id!r} (an old or another run file?)"
 
     def _publish(self) -> None:
@@ -326,13 +360,17 @@ def run_nodes(node_factories, args=None, executor: str = "events") -> int:
                 ex.add_node(node)
             try:
                 spin(ex)
-            except InputTimeout as exc:
+            except (InputTimeout, MixedInputs) as exc:
                 nodes[0].get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)
-                return EXIT_TIMEOUT
+                return EXIT_TIMEOUT if isinstance(exc, InputTimeout) else EXIT_MIXED
             finally:
                 for node in nodes:
                     print("published " + json.dumps({node.pub.topic_name: node.published}), file=sys.stderr, flush=True)
+                    if node.drops.total:
+                        node._publish_diagnostics()
+                        print("dropped " + json.dumps({node.get_fully_qualified_name(): node.drops.by_topic}),
+                              file=sys.stderr, flush=True)
                     node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -1,0 +1,425 @@
+"""Hostile and broken publishers: what the nodes accept, what they count, and a message fuzz
+campaign published into running graphs (real node processes over DDS, each on its own domain).
+
+The campaign's messages have random values in every field, drawn per class of defect; the
+nodes' counts by reason (from the summary and from each node's last log lines) must equal
+what was sent, message for message. bench/fuzz.py runs the realtime campaign longer
+(CATERPILLAR_FUZZ_MESSAGES, CATERPILLAR_FUZZ_SEED)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import string
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from segment_controller import inputs
+
+EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+
+
+# --------------------------------------------------------------------------- pure: the input rules
+
+
+class Msg:
+    """A duck-typed SegmentPhase / SegmentShear (the rules read attributes only)."""
+
+    def __init__(self, **kw):
+        self.header = type("H", (), {"frame_id": kw.pop("frame_id", "body")})()
+        self.__dict__.update({"run_id": "r", "segment": 1, "tick": 0, "theta": 1.0, "resting_length": 0.4,
+                              "shear": 0.1, **kw})
+
+
+@pytest.mark.parametrize("kw,why", [
+    ({}, None), ({"run_id": "other"}, "foreign"), ({"frame_id": "map"}, "frame_id"), ({"segment": 2}, "segment"),
+    ({"theta": math.nan}, "non_finite"), ({"theta": -math.inf}, "non_finite"), ({"theta": 7.0}, "out_of_range"),
+    ({"theta": -1e-9}, "out_of_range"), ({"resting_length": 0.0}, "out_of_range"),
+    ({"resting_length": 5.0}, "out_of_range"), ({"resting_length": math.nan}, "non_finite"),
+    ({"run_id": "other", "theta": math.nan}, "foreign"),  # the order is fixed: foreign first
+])
+def test_phase_rules(kw, why):
+    assert inputs.check_phase(Msg(**kw), "r", 1, max_length=1.0) == why
+
+
+def test_shear_rules_and_a_segment_ignores_the_neighbours_resting_length():
+    assert inputs.check_shear(Msg(), "r", 1) is None
+    assert inputs.check_shear(Msg(shear=math.inf), "r", 1) == "non_finite"
+    assert inputs.check_shear(Msg(shear=-2e6), "r", 1) == "out_of_range"
+    assert inputs.check_phase(Msg(resting_length=math.nan), "r", 1) is None  # no max_length: a segment's view
+
+
+def test_the_tick_buffer_holds_a_bounded_window_whatever_arrives():
+    rng = random.Random(1)
+    buf = inputs.TickBuffer(window=64)
+    why = Counter()
+    now = 0
+    for i in range(20_000):
+        tick = rng.choice((now + rng.randrange(3), now - rng.randrange(1, 10), now + rng.randrange(64, 1 << 63),
+                           rng.randrange(1 << 64), now + rng.randrange(64)))
+        key = rng.choice(("shear", "rear", "front", 7))
+        why[buf.put(tick, key, rng.choice((0.5, 0.25)))] += 1
+        assert len(buf) <= 64 * 4
+        if i % 7 == 0:
+            now += 1
+            buf.advance(now)
+    assert set(why) == {None, "past", "future", "repeat", "conflict"} and why[None] > 1000
+    buf.advance(now + 1000)
+    assert len(buf) == 0
+
+
+def test_drops_are_bounded_whatever_run_ids_arrive():
+    d = inputs.Drops()
+    for i in range(10_000):
+        d.add("foreign", "/t", run_id=f"run{i}")
+    assert len(d.foreign_runs) == inputs.MAX_RUN_IDS and d.other_runs == 10_000 - inputs.MAX_RUN_IDS
+    assert d.by_reason["foreign"] == 10_000 == d.on("/t", "foreign")
+
+
+# --------------------------------------------------------------------------- the robot: clamped commands
+
+
+def test_commands_beyond_the_range_or_faster_than_the_motors_are_clamped_and_counted():
+    from plant_sim.emulator import RobotEmulator, RobotSpec
+    from plant_sim.serial_backend import SerialBackend
+
+    emu = RobotEmulator(RobotSpec(seed=1)).start()
+    hw = SerialBackend(emu.port, 4)
+    rng = random.Random(2)
+    try:
+        hw.wait_for_sensor()
+        c = hw.cal
+        out_of_range = 0
+        sent = []
+        for i in range(150):
+            L = [rng.choice((rng.uniform(0.2, 0.5), rng.uniform(-1e3, 1e3), 1e300, -1e300)) for _ in range(4)]
+            raw = (np.asarray(c.L_bar) - np.asarray(L)) / np.asarray(c.radius)
+            out_of_range += int(np.count_nonzero((raw < c.angle_min) | (raw > c.angle_max)))
+            hw.write(L)
+            sent.append(hw._last_command.copy())
+            hw.update(0.01)
+            time.sleep(0.01)
+        assert hw.stats.clamped_range == out_of_range > 100
+        angles = np.array(sent)
+        assert np.all(angles >= np.asarray(c.angle_min)) and np.all(angles <= np.asarray(c.angle_max))
+        # no command moves faster than rate_max allows over the (at most 0.1 s) since the last one
+        assert np.max(np.abs(np.diff(angles, axis=0))) <= max(c.rate_max) * 0.1 + 1e-9
+        assert hw.stats.clamped_rate > 50 and hw.link_stats()["clamped_rate"] == hw.stats.clamped_rate
+        assert np.all(np.isfinite(emu.target)) and np.all(emu.target <= 6.0)  # what the board got
+    finally:
+        hw.close()
+        emu.stop()
+
+
+# --------------------------------------------------------------------------- the graph under fire
+
+REASONS_RT = ("foreign", "frame_id", "segment", "non_finite", "out_of_range")
+REASONS_LOCKSTEP = REASONS_RT + ("past", "future")
+
+
+def _text(rng: random.Random, n: int | None = None) -> str:
+    n = rng.randrange(0, 40) if n is None else n
+    return "".join(rng.choice(string.printable + "äöü✓") for _ in range(n))
+
+
+def _float(rng: random.Random) -> float:
+    return rng.choice((rng.uniform(-1e300, 1e300), math.nan, math.inf, -math.inf, 0.0, -0.0, 5e-324,
+                       rng.uniform(0, 7)))
+
+
+def hostile(kind: str, why: str, rng: random.Random, run_id: str, segment: int, tick: int):
+    """A SegmentPhase or SegmentShear for `segment`'s topic with exactly defect `why` first in the
+    rules' order, and random values in every field the defect leaves free."""
+    from caterpillar_msgs.msg import SegmentPhase, SegmentShear
+
+    cls = SegmentPhase if kind == "phase" else SegmentShear
+    msg = cls()
+    msg.header.stamp.sec = rng.randrange(-(1 << 31), 1 << 31)
+    msg.header.stamp.nanosec = rng.randrange(1 << 32)
+    msg.header.frame_id = "body"
+    msg.run_id, msg.segment, msg.tick = run_id, segment, tick
+    value = rng.uniform(0, 2 * math.pi) if kind == "phase" else rng.uniform(-1e6, 1e6)
+    if kind == "phase":
+        msg.theta, msg.resting_length = value, rng.uniform(0.35, 0.65)
+    else:
+        msg.shear = value
+    if why == "foreign":
+        msg.run_id = rng.choice(("", _text(rng), run_id + "x", run_id[:-1]))
+        msg.header.frame_id, msg.segment, msg.tick = _text(rng), rng.randrange(1 << 32), rng.randrange(1 << 64)
+        if kind == "phase":
+            msg.theta, msg.resting_length = _float(rng), _float(rng)
+        else:
+            msg.shear = _float(rng)
+    elif why == "frame_id":
+        msg.header.frame_id = rng.choice(("", "Body", "body ", _text(rng, 5) + "x", "map"))
+        msg.segment, msg.tick = rng.randrange(1 << 32), rng.randrange(1 << 64)
+    elif why == "segment":
+        msg.segment = rng.choice([s for s in (segment - 1, segment + 1, 99, (1 << 32) - 1) if s >= 0])
+        msg.tick = rng.randrange(1 << 64)
+    elif why == "non_finite":
+        setattr(msg, "theta" if kind == "phase" else "shear", rng.choice((math.nan, math.inf, -math.inf)))
+        msg.tick = rng.randrange(1 << 64)
+    elif why == "out_of_range":
+        bad = (rng.choice((-1e300, -0.5, 6.3, 7.0, 1e300)) if kind == "phase"
+               else rng.choice((-1e300, -1.5e6, 1.0000001e6, 1e300)))
+        setattr(msg, "theta" if kind == "phase" else "shear", bad)
+        msg.tick = rng.randrange(1 << 64)
+    elif why == "past":
+        msg.tick = rng.randrange(0, max(1, tick - 20))
+    elif why == "future":
+        msg.tick = rng.choice((tick + 10**6 + rng.randrange(1000), rng.randrange(tick + 10**6, 1 << 64)))
+    return msg
+
+
+class Fuzzer:
+    """A node in this process that publishes hostile messages into a run's graph."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from caterpillar_msgs.msg import BodyState
+        from plant_sim.node import STATE_QOS
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(args=[], context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("fuzzer", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.tick = -1
+        self.node.create_subscription(BodyState, "/caterpillar/body/state", self._on_state, STATE_QOS)
+        self.pubs = {}
+
+    def _on_state(self, msg) -> None:
+        self.tick = max(self.tick, msg.tick)
+
+    def spin_until(self, predicate, timeout: float = 90.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise AssertionError("fuzzer: condition not met in time")
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def publisher(self, topic: str, cls, subscribers: int):
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        if topic not in self.pubs:
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            self.pubs[topic] = self.node.create_publisher(cls, topic, qos)
+            pub = self.pubs[topic]
+            self.spin_until(lambda: pub.get_subscription_count() >= subscribers, 30)
+        return self.pubs[topic]
+
+    def send(self, topic: str, msgs: list, subscribers: int) -> None:
+        """In bursts of 5 with pauses: a subscriber keeps 20 (EXCHANGE_QOS), and a faster publisher
+        would lose messages in DDS, before any node could count them."""
+        pub = self.publisher(topic, type(msgs[0]), subscribers)
+        for i in range(0, len(msgs), 5):
+            for m in msgs[i:i + 5]:
+                pub.publish(m)
+            end = time.monotonic() + 0.05
+            while time.monotonic() < end:
+                self.ex.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+def _run_id(log_dir: Path, timeout: float = 60.0) -> str:
+    import yaml
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            return yaml.safe_load((log_dir / "params.yaml").read_text())["/caterpillar/plant"]["ros__parameters"]["run_id"]
+        except (OSError, TypeError, KeyError):
+            time.sleep(0.05)
+    raise AssertionError("no params.yaml")
+
+
+def _dropped_lines(log_dir: Path) -> dict[str, dict[str, dict[str, int]]]:
+    """Each node's refused inputs by topic and reason, from its last "dropped" line."""
+    out = {}
+    for log in log_dir.glob("*.log"):
+        for line in log.read_text(errors="replace").splitlines():
+            if line.startswith("dropped "):
+                for node, by_topic in json.loads(line[len("dropped "):]).items():
+                    if node.startswith("/caterpillar/"):
+                        out[node] = by_topic
+    return out
+
+
+def campaign(fz: Fuzzer, rng: random.Random, run_id: str, reasons: tuple, n: int) -> dict[str, Counter]:
+    """Send n hostile messages on segment_1/phase (the plant, segments 0 and 2 hear it) and on
+    segment_2/shear (segment 2 hears it); returns what was sent per topic and reason."""
+    from caterpillar_msgs.msg import SegmentPhase, SegmentShear
+
+    sent: dict[str, Counter] = {"/caterpillar/segment_1/phase": Counter(), "/caterpillar/segment_2/shear": Counter()}
+    batch = {t: [] for t in sent}
+    for _ in range(n):
+        topic = rng.choice(list(sent))
+        why = rng.choice(reasons)
+        kind, seg = ("phase", 1) if topic.endswith("phase") else ("shear", 2)
+        batch[topic].append(hostile(kind, why, rng, run_id, seg, max(fz.tick, 0)))
+        sent[topic][why] += 1
+    fz.send("/caterpillar/segment_1/phase", batch["/caterpillar/segment_1/phase"] or [SegmentPhase(run_id="-")], 3)
+    fz.send("/caterpillar/segment_2/shear", batch["/caterpillar/segment_2/shear"] or [SegmentShear(run_id="-")], 1)
+    if not batch["/caterpillar/segment_1/phase"]:
+        sent["/caterpillar/segment_1/phase"]["foreign"] += 1
+    if not batch["/caterpillar/segment_2/shear"]:
+        sent["/caterpillar/segment_2/shear"]["foreign"] += 1
+    return sent
+
+
+def bad_grips(fz: Fuzzer, rng: random.Random, n: int, n_masses: int) -> int:
+    from caterpillar_msgs.srv import SetGrip
+
+    cli = fz.node.create_client(SetGrip, "/caterpillar/set_grip")
+    fz.spin_until(cli.service_is_ready, 30)
+    for _ in range(n):
+        if rng.random() < 0.5:
+            req = SetGrip.Request(mass=rng.randrange(n_masses, 1 << 32), alpha=_float(rng))
+        else:
+            req = SetGrip.Request(mass=rng.randrange(n_masses), alpha=rng.choice((math.nan, math.inf, -1.0, -1e-300)))
+        future = cli.call_async(req)
+        fz.spin_until(future.done, 20)
+        res = future.result()
+        assert not res.success and ("mass" in res.message or "alpha" in res.message), res.message
+    return n
+
+
+def _expected(sent: dict[str, Counter]) -> dict[str, dict[str, Counter]]:
+    """Who hears what: segment_1/phase goes to the plant, segment_0 (front) and segment_2 (rear)."""
+    phase, shear = sent["/caterpillar/segment_1/phase"], sent["/caterpillar/segment_2/shear"]
+    return {"/caterpillar/plant": {"/caterpillar/segment_1/phase": phase},
+            "/caterpillar/segment_0": {"/caterpillar/segment_1/phase": phase},
+            "/caterpillar/segment_2": {"/caterpillar/segment_1/phase": phase, "/caterpillar/segment_2/shear": shear}}
+
+
+def _check_counts(log_dir: Path, summary: dict, sent: dict[str, Counter]) -> None:
+    got = _dropped_lines(log_dir)
+    expected = _expected(sent)
+    assert set(got) == set(expected), (sorted(got), sorted(expected))
+    for node, topics in expected.items():
+        for topic, counts in topics.items():
+            have = {r: n for r, n in got[node].get(topic, {}).items() if n}
+            assert have == dict(counts), (node, topic, have, dict(counts))
+    plant = Counter()
+    for counts in expected["/caterpillar/plant"].values():
+        plant.update(counts)
+    assert summary["inputs"]["dropped"]["/caterpillar/plant"] == dict(plant)  # the summary carries them too
+
+
+def _launch(*args, domain: int, log_dir: Path):
+    cmd = [EXE, "launch", "--domain", str(domain), "--log-dir", str(log_dir), "--json", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.ros
+def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_every_message(ros_domain, tmp_path):
+    from caterpillar_bringup import config, reference
+
+    from tests.test_graph import wait_for_line
+
+    rng = random.Random(21)
+    proc = _launch("--config", "model_ii", "--segments", "5", "--duration", "40", domain=ros_domain, log_dir=tmp_path)
+    fz = Fuzzer(ros_domain)
+    try:
+        run_id = _run_id(tmp_path)
+        wait_for_line(tmp_path / "plant.log", "graph complete", 90)
+        fz.spin_until(lambda: fz.tick >= 100)
+        sent = campaign(fz, rng, run_id, REASONS_LOCKSTEP, 150)
+        grips = bad_grips(fz, rng, 12, 5)
+        assert fz.tick < 3500, "the run nearly ended before the campaign did: lengthen it"
+        out, err = proc.communicate(timeout=240)
+    finally:
+        fz.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    summary = json.loads(out)
+    ref = reference.simulate(config.load("model_ii", {"segments": 5, "duration": 40.0}))
+    np.testing.assert_allclose(summary["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(summary["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+    _check_counts(tmp_path, summary, sent)
+    assert summary["inputs"]["refused_set_grip"] == grips
+    assert "/caterpillar/segment_1/phase has 2 publishers (/caterpillar/segment_1, /fuzzer)" in \
+        (tmp_path / "plant.log").read_text()  # reported by name
+
+
+@pytest.mark.ros
+def test_a_second_publisher_mixing_values_into_a_lockstep_run_fails_it_naming_both(ros_domain, tmp_path):
+    from caterpillar_msgs.msg import SegmentPhase
+
+    from tests.test_graph import wait_for_line
+
+    proc = _launch("--config", "model_ii", "--segments", "5", "--duration", "60", domain=ros_domain, log_dir=tmp_path)
+    fz = Fuzzer(ros_domain)
+    rng = random.Random(4)
+    try:
+        run_id = _run_id(tmp_path)
+        wait_for_line(tmp_path / "plant.log", "graph complete", 90)
+        fz.spin_until(lambda: fz.tick >= 50)
+        msgs = []
+        for t in range(fz.tick + 5, fz.tick + 45):  # plausible phases for the coming ticks, this run's id
+            m = SegmentPhase(segment=1, tick=t, theta=rng.uniform(0, 6.28), resting_length=0.5, run_id=run_id)
+            m.header.frame_id = "body"
+            msgs.append(m)
+        fz.send("/caterpillar/segment_1/phase", msgs, 3)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        fz.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    line = err.strip().splitlines()[-1]
+    assert "refusing to integrate a mix" in line and "/fuzzer" in line and "/caterpillar/segment_1" in line, err
+
+
+N_MESSAGES = int(os.environ.get("CATERPILLAR_FUZZ_MESSAGES", "150"))
+SEED = int(os.environ.get("CATERPILLAR_FUZZ_SEED", "31"))
+
+
+@pytest.mark.ros
+def test_realtime_campaign_the_run_survives_and_counts_every_message(ros_domain, tmp_path):
+    from tests.test_graph import wait_for_line
+
+    rng = random.Random(SEED)
+    duration = max(14.0, 8.0 + N_MESSAGES / 80)
+    proc = _launch("--config", "model_ii", "--segments", "5", "--duration", str(duration), "--realtime",
+                   "--set", "feedback=rescaled", domain=ros_domain, log_dir=tmp_path)
+    fz = Fuzzer(ros_domain)
+    t0 = time.monotonic()
+    try:
+        run_id = _run_id(tmp_path)
+        wait_for_line(tmp_path / "plant.log", "graph complete", 90)
+        t_start = time.monotonic()
+        sent = campaign(fz, rng, run_id, REASONS_RT, N_MESSAGES)
+        grips = bad_grips(fz, rng, 10, 5)
+        assert time.monotonic() - t_start < duration - 2.0, "the campaign outlasted the run: lengthen it"
+        out, err = proc.communicate(timeout=duration + 120)
+    finally:
+        fz.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    summary = json.loads(out)
+    _check_counts(tmp_path, summary, sent)
+    assert summary["inputs"]["refused_set_grip"] == grips
+    assert summary["realtime"]["ticks"] > 500 and summary["distance_cm"] > 0  # it went on, and moved
+    warned = (tmp_path / "plant.log").read_text()
+    assert "/caterpillar/segment_1/phase has 2 publishers (/caterpillar/segment_1, /fuzzer)" in warned
+    total = sum(sum(c.values()) for c in sent.values())
+    print("FUZZ " + json.dumps({"messages": total, "set_grip": grips, "sent": {t: dict(c) for t, c in sent.items()},
+                                "counted": _dropped_lines(tmp_path), "wall_s": round(time.monotonic() - t0, 1)}))
