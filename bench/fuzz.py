@@ -133,7 +133,7 @@ def serial(seconds: float, rng: random.Random) -> dict:
 def messages(seed: int, n: int) -> dict:
     import subprocess
 
-    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider",
                           str(ROOT / "tests" / "test_hostile.py"), "-k", "realtime_campaign"],
                          capture_output=True, text=True, cwd=ROOT,
                          env={**__import__("os").environ, "CATERPILLAR_FUZZ_MESSAGES": str(n),
