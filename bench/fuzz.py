@@ -124,8 +124,9 @@ def serial(seconds: float, rng: random.Random) -> dict:
         counts["bridge frames sent"] += len(frames)
         counts["bridge bad_frames"] += hw.decoder.bad_frames
         counts["bridge lost_frames"] += hw.decoder.lost_frames
-        for q in fz.judge_decoded(frames, damaged, [f for f in got if f.type != p.HELLO_ACK],
-                                  hw.decoder.bad_frames, hw.decoder.lost_frames):
+        got = p.Decoder().feed(board.ack) + [f for f in got if f.type != p.HELLO_ACK]  # the ACK went to the handshake
+        for q in fz.judge_decoded([board.ack] + frames, {k + 1: v for k, v in damaged.items()}, got,
+                                  hw.decoder.bad_frames, hw.decoder.lost_frames):  # the HELLO_ACK is frame -1
             problems["bridge: " + re.sub(r"\d+", "N", q)] += 1
     return {"counts": dict(counts), "problems": dict(problems)}
 
@@ -143,6 +144,8 @@ def messages(seed: int, n: int) -> dict:
         if line.startswith("FUZZ "):
             report = json.loads(line[5:])
     report["passed"] = out.returncode == 0
+    if out.returncode != 0:
+        report["failure"] = [line for line in out.stdout.splitlines() if line.startswith("E ")][-5:]
     return report
 
 
@@ -150,17 +153,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=300.0, help="time for the recordings, the same again for serial")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--messages", type=int, default=3000, help="hostile messages into the running graph")
+    ap.add_argument("--messages", type=int, default=2000, help="hostile messages into the running graph")
     ap.add_argument("--no-graph", action="store_true")
+    ap.add_argument("--only", choices=("recordings", "serial", "messages"), help="one campaign only")
     args = ap.parse_args()
     rng = random.Random(args.seed)
     t0 = time.monotonic()
-    with tempfile.TemporaryDirectory() as tmp:
-        rec = recordings(args.seconds, rng, Path(tmp))
-    print("recordings:", json.dumps(rec, indent=1))
-    ser = serial(args.seconds, rng)
-    print("serial:", json.dumps(ser, indent=1))
-    msg = None if args.no_graph else messages(args.seed, args.messages)
+    rec = ser = msg = None
+    if args.only in (None, "recordings"):
+        with tempfile.TemporaryDirectory() as tmp:
+            rec = recordings(args.seconds, rng, Path(tmp))
+        print("recordings:", json.dumps(rec, indent=1))
+    if args.only in (None, "serial"):
+        ser = serial(args.seconds, rng)
+        print("serial:", json.dumps(ser, indent=1))
+    if args.only in (None, "messages") and not args.no_graph:
+        msg = messages(args.seed, args.messages)
     if msg is not None:
         print("messages:", json.dumps(msg, indent=1))
     print(json.dumps({"seed": args.seed, "wall_s": round(time.monotonic() - t0, 1), "recordings": rec,

@@ -141,7 +141,10 @@ def test_the_bridge_over_a_real_pty_takes_only_intact_readings_and_counts_the_re
         board.close()
     assert board.done.is_set()
     frames_after_ack = [f for f in got if f.type != p.HELLO_ACK]
-    assert fz.judge_decoded(frames, damaged, frames_after_ack, hw.decoder.bad_frames, hw.decoder.lost_frames) == []
+    # the HELLO_ACK is frame -1 of the stream: a gap after it is counted lost too
+    ack = p.Decoder().feed(board.ack)  # (taken by the handshake)
+    assert fz.judge_decoded([board.ack] + frames, {k + 1: v for k, v in damaged.items()}, ack + frames_after_ack,
+                            hw.decoder.bad_frames, hw.decoder.lost_frames) == []
     hostile = [f for f in frames_after_ack if f.type == p.SENSOR and (
         len(p.unpack_sensor(f.payload).angles) != 4 or not all(map(math.isfinite, p.unpack_sensor(f.payload).angles)))]
     assert hostile, "the stream carried no intact-but-invalid readings"

@@ -396,7 +396,7 @@ def test_realtime_campaign_the_run_survives_and_counts_every_message(ros_domain,
     from tests.test_graph import wait_for_line
 
     rng = random.Random(SEED)
-    duration = max(14.0, 8.0 + N_MESSAGES / 80)
+    duration = max(14.0, 10.0 + N_MESSAGES / 40)  # sending runs at about 100 messages/s, less under load
     proc = _launch("--config", "model_ii", "--segments", "5", "--duration", str(duration), "--realtime",
                    "--set", "feedback=rescaled", domain=ros_domain, log_dir=tmp_path)
     fz = Fuzzer(ros_domain)

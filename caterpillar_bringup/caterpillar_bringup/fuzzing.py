@@ -395,7 +395,7 @@ class FakeBoard:
         self.done = threading.Event()
         self.go = threading.Event()
         self._stop = threading.Event()
-        self._ack = p.encode(p.HELLO_ACK, ack_seq, p.pack_hello_ack(p.HelloAck(p.VERSION, 0x0100, n_segments, 200, 250)))
+        self.ack = p.encode(p.HELLO_ACK, ack_seq, p.pack_hello_ack(p.HelloAck(p.VERSION, 0x0100, n_segments, 200, 250)))
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
@@ -409,7 +409,7 @@ class FakeBoard:
         while not self._stop.is_set():  # the handshake
             if select.select([self.master], [], [], 0.05)[0]:
                 if any(f.type == p.HELLO for f in decoder.feed(os.read(self.master, 4096))):
-                    os.write(self.master, self._ack)
+                    os.write(self.master, self.ack)
                     break
         while not self.go.wait(0.05) and not self._stop.is_set():
             pass
