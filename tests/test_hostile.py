@@ -196,11 +196,13 @@ class Fuzzer:
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.tick = -1
+        self.run_id = None  # the run's, once known: only its body states tell the fuzzer the tick
         self.node.create_subscription(BodyState, "/caterpillar/body/state", self._on_state, STATE_QOS)
         self.pubs = {}
 
     def _on_state(self, msg) -> None:
-        self.tick = max(self.tick, msg.tick)
+        if msg.run_id == self.run_id:
+            self.tick = max(self.tick, msg.tick)
 
     def spin_until(self, predicate, timeout: float = 90.0) -> None:
         deadline = time.monotonic() + timeout
@@ -282,6 +284,35 @@ def campaign(fz: Fuzzer, rng: random.Random, run_id: str, reasons: tuple, n: int
     return sent
 
 
+def garbage_states_and_diagnostics(fz: Fuzzer, rng: random.Random, n: int) -> int:
+    """BodyStates of other runs (random values and sizes in every field) for the launcher's monitor and
+    recorders, and DiagnosticArrays with random names, levels and values (some pretending to be the
+    plant, none with this run's id): nothing may take them for this run's."""
+    from caterpillar_msgs.msg import BodyState
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    states = []
+    for _ in range(n):
+        k = rng.randrange(0, 30)
+        m = BodyState(tick=rng.randrange(1 << 64), run_id=rng.choice(("", _text(rng), fz.run_id + "x")),
+                      **{f: [_float(rng) for _ in range(k)] for f in ("position", "velocity", "alpha",
+                                                                      "friction_coefficient", "friction_force",
+                                                                      "length", "resting_length", "phase")})
+        m.header.frame_id = _text(rng)
+        states.append(m)
+    fz.send("/caterpillar/body/state", states, 1)  # the launcher's monitor
+    diags = []
+    for _ in range(n):
+        name = rng.choice(("/caterpillar/plant: control loop", "/caterpillar/segment_1: inputs", _text(rng)))
+        values = [KeyValue(key=rng.choice(("ticks", "run_id", "dropped_past", _text(rng, 5))), value=_text(rng, 8))
+                  for _ in range(rng.randrange(6))]
+        values.append(KeyValue(key="run_id", value=rng.choice(("", _text(rng), fz.run_id + "x"))))
+        diags.append(DiagnosticArray(status=[DiagnosticStatus(level=bytes([rng.randrange(4)]), name=name,
+                                                              message=_text(rng), values=values)]))
+    fz.send("/diagnostics", diags, 1)
+    return n
+
+
 def bad_grips(fz: Fuzzer, rng: random.Random, n: int, n_masses: int) -> int:
     from caterpillar_msgs.srv import SetGrip
 
@@ -336,11 +367,12 @@ def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_ever
     proc = _launch("--config", "model_ii", "--segments", "5", "--duration", "40", domain=ros_domain, log_dir=tmp_path)
     fz = Fuzzer(ros_domain)
     try:
-        run_id = _run_id(tmp_path)
+        run_id = fz.run_id = _run_id(tmp_path)
         wait_for_line(tmp_path / "plant.log", "graph complete", 90)
         fz.spin_until(lambda: fz.tick >= 100)
         sent = campaign(fz, rng, run_id, REASONS_LOCKSTEP, 150)
         grips = bad_grips(fz, rng, 12, 5)
+        states = garbage_states_and_diagnostics(fz, rng, 30)
         assert fz.tick < 3500, "the run nearly ended before the campaign did: lengthen it"
         out, err = proc.communicate(timeout=240)
     finally:
@@ -354,6 +386,7 @@ def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_ever
     np.testing.assert_allclose(summary["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
     _check_counts(tmp_path, summary, sent)
     assert summary["inputs"]["refused_set_grip"] == grips
+    assert f"warning: {states} body states of another graph" in err  # the monitor kept only this run's
     assert "/caterpillar/segment_1/phase has 2 publishers (/caterpillar/segment_1, /fuzzer)" in \
         (tmp_path / "plant.log").read_text()  # reported by name
 
@@ -368,7 +401,7 @@ def test_a_second_publisher_mixing_values_into_a_lockstep_run_fails_it_naming_bo
     fz = Fuzzer(ros_domain)
     rng = random.Random(4)
     try:
-        run_id = _run_id(tmp_path)
+        run_id = fz.run_id = _run_id(tmp_path)
         wait_for_line(tmp_path / "plant.log", "graph complete", 90)
         fz.spin_until(lambda: fz.tick >= 50)
         msgs = []
@@ -402,7 +435,7 @@ def test_realtime_campaign_the_run_survives_and_counts_every_message(ros_domain,
     fz = Fuzzer(ros_domain)
     t0 = time.monotonic()
     try:
-        run_id = _run_id(tmp_path)
+        run_id = fz.run_id = _run_id(tmp_path)
         wait_for_line(tmp_path / "plant.log", "graph complete", 90)
         t_start = time.monotonic()
         sent = campaign(fz, rng, run_id, REASONS_RT, N_MESSAGES)
@@ -423,3 +456,4 @@ def test_realtime_campaign_the_run_survives_and_counts_every_message(ros_domain,
     total = sum(sum(c.values()) for c in sent.values())
     print("FUZZ " + json.dumps({"messages": total, "set_grip": grips, "sent": {t: dict(c) for t, c in sent.items()},
                                 "counted": _dropped_lines(tmp_path), "wall_s": round(time.monotonic() - t0, 1)}))
+
