@@ -131,14 +131,14 @@ def serial(seconds: float, rng: random.Random) -> dict:
     return {"counts": dict(counts), "problems": dict(problems)}
 
 
-def messages(seed: int, n: int) -> dict:
+def messages(seed: int, n: int, pause: float) -> dict:
     import subprocess
 
     out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider",
                           str(ROOT / "tests" / "test_hostile.py"), "-k", "realtime_campaign"],
                          capture_output=True, text=True, cwd=ROOT,
                          env={**__import__("os").environ, "CATERPILLAR_FUZZ_MESSAGES": str(n),
-                              "CATERPILLAR_FUZZ_SEED": str(seed)})
+                              "CATERPILLAR_FUZZ_SEED": str(seed), "CATERPILLAR_FUZZ_PAUSE": str(pause)})
     report = {}
     for line in out.stdout.splitlines() + out.stderr.splitlines():
         if line.startswith("FUZZ "):
@@ -154,6 +154,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=300.0, help="time for the recordings, the same again for serial")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--messages", type=int, default=2000, help="hostile messages into the running graph")
+    ap.add_argument("--pause", type=float, default=0.05, help="s between bursts of 5 hostile messages")
     ap.add_argument("--no-graph", action="store_true")
     ap.add_argument("--only", choices=("recordings", "serial", "messages"), help="one campaign only")
     args = ap.parse_args()
@@ -168,7 +169,7 @@ def main() -> None:
         ser = serial(args.seconds, rng)
         print("serial:", json.dumps(ser, indent=1))
     if args.only in (None, "messages") and not args.no_graph:
-        msg = messages(args.seed, args.messages)
+        msg = messages(args.seed, args.messages, args.pause)
     if msg is not None:
         print("messages:", json.dumps(msg, indent=1))
     print(json.dumps({"seed": args.seed, "wall_s": round(time.monotonic() - t0, 1), "recordings": rec,

@@ -25,6 +25,9 @@ import pytest
 from segment_controller import inputs
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+N_MESSAGES = int(os.environ.get("CATERPILLAR_FUZZ_MESSAGES", "150"))
+SEED = int(os.environ.get("CATERPILLAR_FUZZ_SEED", "31"))
+PAUSE = float(os.environ.get("CATERPILLAR_FUZZ_PAUSE", "0.05"))  # s between bursts of 5 messages
 
 
 # --------------------------------------------------------------------------- pure: the input rules
@@ -229,7 +232,7 @@ class Fuzzer:
         for i in range(0, len(msgs), 5):
             for m in msgs[i:i + 5]:
                 pub.publish(m)
-            end = time.monotonic() + 0.05
+            end = time.monotonic() + PAUSE
             while time.monotonic() < end:
                 self.ex.spin_once(timeout_sec=0.01)
 
@@ -420,8 +423,6 @@ def test_a_second_publisher_mixing_values_into_a_lockstep_run_fails_it_naming_bo
     assert "refusing to integrate a mix" in line and "/fuzzer" in line and "/caterpillar/segment_1" in line, err
 
 
-N_MESSAGES = int(os.environ.get("CATERPILLAR_FUZZ_MESSAGES", "150"))
-SEED = int(os.environ.get("CATERPILLAR_FUZZ_SEED", "31"))
 
 
 @pytest.mark.ros
@@ -448,12 +449,16 @@ def test_realtime_campaign_the_run_survives_and_counts_every_message(ros_domain,
             proc.kill()
     assert proc.returncode == 0, err
     summary = json.loads(out)
+    total = sum(sum(c.values()) for c in sent.values())
+    counted = {node: {t: sum(c.values()) for t, c in topics.items()} for node, topics in _dropped_lines(tmp_path).items()}
+    print("FUZZ " + json.dumps({"messages": total, "set_grip": grips, "pause_s": PAUSE,
+                                "sent": {t: sum(c.values()) for t, c in sent.items()}, "counted": counted,
+                                "refused_set_grip": summary["inputs"]["refused_set_grip"],
+                                "ticks": summary["realtime"]["ticks"], "missed": summary["realtime"]["missed"],
+                                "wall_s": round(time.monotonic() - t0, 1)}))
     _check_counts(tmp_path, summary, sent)
     assert summary["inputs"]["refused_set_grip"] == grips
     assert summary["realtime"]["ticks"] > 500 and summary["distance_cm"] > 0  # it went on, and moved
     warned = (tmp_path / "plant.log").read_text()
     assert "/caterpillar/segment_1/phase has 2 publishers (/caterpillar/segment_1, /fuzzer)" in warned
-    total = sum(sum(c.values()) for c in sent.values())
-    print("FUZZ " + json.dumps({"messages": total, "set_grip": grips, "sent": {t: dict(c) for t, c in sent.items()},
-                                "counted": _dropped_lines(tmp_path), "wall_s": round(time.monotonic() - t0, 1)}))
 
