@@ -389,7 +389,7 @@ def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_ever
     np.testing.assert_allclose(summary["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
     _check_counts(tmp_path, summary, sent)
     assert summary["inputs"]["refused_set_grip"] == grips
-    assert f"warning: {states} body states of another graph" in err  # the monitor kept only this run's
+    assert f"warning: {states} body states of another run" in err  # the monitor kept only this run's
     assert "/caterpillar/segment_1/phase has 2 publishers (/caterpillar/segment_1, /fuzzer)" in \
         (tmp_path / "plant.log").read_text()  # reported by name
 

@@ -61,6 +61,11 @@ from .serial_backend import HardwareError, LinkLost  # pyserial itself is import
 
 EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Readers keep more: KEEP_LAST is per topic, shared by every writer on it, so another run's traffic or a
+# flooding publisher would push this run's samples out of a 20-deep reader while the node is busy (seen:
+# a lockstep run stalled on a tick its neighbour had published); 1,000 small messages stay bounded.
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # reliable (best-effort time sources still match) so a recorder keeps every tick
@@ -153,7 +158,7 @@ class PlantNode(Node):
         self.shear_pubs = [self.create_publisher(SegmentShear, f"segment_{k}/shear", EXCHANGE_QOS)
                            for k in range(self.K)]
         self.phase_subs = [self.create_subscription(SegmentPhase, f"segment_{k}/phase",
-                                                    lambda m, k=k: self._on_phase(m, k), EXCHANGE_QOS)
+                                                    lambda m, k=k: self._on_phase(m, k), INPUT_QOS)
                            for k in range(self.K)]
         self.state_pub = self.create_publisher(BodyState, "body/state", STATE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "body/markers", MARKER_QOS)

@@ -47,6 +47,11 @@ from .errors import ParameterError
 # gets the recent ticks; the depth covers the one or two ticks a neighbour can be ahead.
 EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Readers keep more: KEEP_LAST is per topic, shared by every writer on it, so another run's traffic or a
+# flooding publisher would push this run's samples out of a 20-deep reader while the node is busy (seen:
+# a lockstep run stalled on a tick its neighbour had published); 1,000 small messages stay bounded.
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_MODES = ("lockstep", "realtime")
 EXIT_TIMEOUT, EXIT_MIXED = 3, 6
 WARMUP_TICKS = 3  # a stalled start propagates at most this far through the lockstep chain
@@ -119,13 +124,13 @@ class SegmentNode(Node):
 
         self.pub = self.create_publisher(SegmentPhase, "phase", EXCHANGE_QOS)
         self.sources = {"shear": self.k, "rear": self.k - 1, "front": self.k + 1}  # whose message each input is
-        self.subs = {"shear": self.create_subscription(SegmentShear, "shear", self._on_shear, EXCHANGE_QOS)}
+        self.subs = {"shear": self.create_subscription(SegmentShear, "shear", self._on_shear, INPUT_QOS)}
         if self.has_rear:
             self.subs["rear"] = self.create_subscription(
-                SegmentPhase, "rear/phase", lambda m: self._on_phase(m, "rear"), EXCHANGE_QOS)
+                SegmentPhase, "rear/phase", lambda m: self._on_phase(m, "rear"), INPUT_QOS)
         if self.has_front:
             self.subs["front"] = self.create_subscription(
-                SegmentPhase, "front/phase", lambda m: self._on_phase(m, "front"), EXCHANGE_QOS)
+                SegmentPhase, "front/phase", lambda m: self._on_phase(m, "front"), INPUT_QOS)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.last_progress = self.last_shear = time.monotonic()
