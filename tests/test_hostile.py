@@ -462,3 +462,32 @@ def test_realtime_campaign_the_run_survives_and_counts_every_message(ros_domain,
     warned = (tmp_path / "plant.log").read_text()
     assert "/caterpillar/segment_1/phase has 2 publishers (/caterpillar/segment_1, /fuzzer)" in warned
 
+
+
+@pytest.mark.ros
+def test_two_runs_on_one_domain_keep_apart_and_both_equal_the_reference(ros_domain, tmp_path):
+    """Every topic then has two publishers, and each run's messages are the other's foreign ones:
+    reported, counted, never integrated, and no failure."""
+    from caterpillar_bringup import config, reference
+
+    args = ("--config", "model_ii", "--segments", "4", "--duration", "8")
+    a = _launch(*args, domain=ros_domain, log_dir=tmp_path / "a")
+    time.sleep(1.0)
+    b = _launch(*args, "--seed", "1", domain=ros_domain, log_dir=tmp_path / "b")
+    outs = []
+    try:
+        for proc in (a, b):
+            out, err = proc.communicate(timeout=240)
+            assert proc.returncode == 0, err
+            outs.append(json.loads(out))
+    finally:
+        for proc in (a, b):
+            if proc.poll() is None:
+                proc.kill()
+    for seed, summary in zip((0, 1), outs):
+        ref = reference.simulate(config.load("model_ii", {"segments": 4, "duration": 8.0, "seed": seed}))
+        np.testing.assert_allclose(summary["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(summary["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+    foreign = [sum(r.get("foreign", 0) for r in s["inputs"]["dropped"].values()) for s in outs]
+    assert max(foreign) > 0, [s["inputs"] for s in outs]  # they heard each other, and refused it
+    assert "has 2 publishers" in (tmp_path / "b" / "plant.log").read_text()
