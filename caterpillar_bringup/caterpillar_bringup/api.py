@@ -338,7 +338,9 @@ class _Steering:
 
         self.rclpy = rclpy
         self.ctx = rclpy.Context()
-        rclpy.init(args=[], context=self.ctx, domain_id=domain)
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(args=[], context=self.ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(f"api_{os.getpid()}", namespace=NAMESPACE, context=self.ctx,
                                       start_parameter_services=False)
         self.ex = SingleThreadedExecutor(context=self.ctx)

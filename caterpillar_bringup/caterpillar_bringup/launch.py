@@ -222,7 +222,11 @@ class Monitor:
         from plant_sim.node import STATE_QOS
 
         self._ctx = rclpy.Context()
-        rclpy.init(args=[], context=self._ctx, domain_id=self.domain)  # not sys.argv: those are ours
+        from rclpy.signals import SignalHandlerOptions
+
+        # not sys.argv (those are ours); no rclpy signal handlers: the monitor may start in a
+        # thread of a script (api.Run), and rclpy's C handler would take Ctrl-C from Python
+        rclpy.init(args=[], context=self._ctx, domain_id=self.domain, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(self.name, namespace=NAMESPACE, context=self._ctx)
         if self.follow_state:
             self.node.create_subscription(BodyState, "body/state", self._on_state, STATE_QOS)
