@@ -144,7 +144,7 @@ def test_a_node_of_another_run_is_never_integrated_and_fails_naming_the_run(ros_
     ref = reference.simulate(config.load("model_iii", {"segments": 6, "duration": 4.0}))
     np.testing.assert_allclose(graph["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
     old_id = RunSpec.load(old).run_id
-    assert f"refused a phase of run '{old_id}'" in (tmp_path / "run" / "plant.log").read_text()
+    assert f"foreign, from run '{old_id}'" in (tmp_path / "run" / "plant.log").read_text()
     err = (tmp_path / "old.log").read_text()
     assert stray.returncode != 0
     assert f"never heard the plant /caterpillar/plant of run '{old_id}'" in err, err

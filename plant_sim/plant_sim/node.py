@@ -280,8 +280,9 @@ class PlantNode(Node):
         if why:
             topic = self.phase_subs[k].topic_name
             self.drops.add(why, topic, msg.run_id)
-            self.get_logger().warning(f"dropped a phase on {topic} for tick {msg.tick} (at tick {self.tick}): {why} "
-                                      f"({self.drops.total} dropped so far)", throttle_duration_sec=1.0)
+            origin = f", from run {msg.run_id!r} (this run is {self.run_id!r})" if why == "foreign" else ""
+            self.get_logger().warning(f"dropped a phase on {topic} for tick {msg.tick} (at tick {self.tick}): {why}"
+                                      f"{origin} ({self.drops.total} dropped so far)", throttle_duration_sec=1.0)
             if why == "conflict":  # two publishers mix in: fail rather than integrate a mix
                 self.watch.update(topic, self.publishers(topic), time.monotonic())  # who, as of now
                 raise PlantFailure(f"{self.get_fully_qualified_name()}: {self.watch.describe(topic)} sent different "
