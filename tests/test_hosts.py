@@ -372,9 +372,9 @@ def test_losing_the_plant_host_stops_every_other_host_within_the_input_timeout(r
         net.cut(0)
         t_cut = time.monotonic()
         while len(ended) < 2 and time.monotonic() - t_cut < 60:
-            for i in (1, 2):
-                log = tmp_path / f"host{i}.log"
-                if i not in said and "error" in log.read_text(errors="replace"):
+            for i in (1, 2):  # the host's launcher, or one of its nodes, says why it stops
+                logs = [tmp_path / f"host{i}.log", *(tmp_path / f"host{i}").glob("*.log")]
+                if i not in said and any("error" in log.read_text(errors="replace").lower() for log in logs):
                     said[i] = time.monotonic() - t_cut
                 if procs[i].poll() is not None and i not in ended:
                     ended[i] = time.monotonic() - t_cut
