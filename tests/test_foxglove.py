@@ -38,10 +38,21 @@ def start_bridge(port: int, domain: int, *args) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, env=env)
 
 
+def finish(proc: subprocess.Popen, timeout: float) -> tuple[str, str]:
+    """communicate(); on a timeout kill it and its children (nothing is left behind), and fail."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        subprocess.run(["pkill", "-KILL", "-P", str(proc.pid)], check=False)
+        proc.kill()
+        proc.communicate()
+        raise
+
+
 def stop(proc: subprocess.Popen, timeout: float = 30) -> tuple[str, str]:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
-    return proc.communicate(timeout=timeout)
+    return finish(proc, timeout)
 
 
 def wait_for_line(path: Path, needle: str, timeout: float = 60.0) -> None:
@@ -128,7 +139,7 @@ def test_a_client_gets_every_topic_raw_with_the_recorders_schema_and_the_runs_ti
             client.channel(topic, wait=30)
         advertised = {c["topic"]: c for c in client.channels.values()}
     finally:
-        out, err = proc.communicate(timeout=300)
+        out, err = finish(proc, 300)
     assert proc.returncode == 0, err
     for c in (client, idle):
         c.close()
@@ -253,7 +264,7 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
         client.close()
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=60)
+        finish(proc, 60)
     log = (tmp_path / "foxglove.log").read_text()
     assert "FATAL" not in log and "Traceback" not in log, log[-2000:]
 
@@ -401,7 +412,7 @@ def test_replay_foxglove_broadcasts_the_recordings_time(ros_domain, tmp_path):
         client.pump(60, until=lambda: len(client.of(sub)) > 30 and len(client.times) > 30)
     finally:
         proc.send_signal(signal.SIGINT)  # --loop: it replays until stopped
-        out, err = proc.communicate(timeout=120)
+        out, err = finish(proc, 120)
     assert proc.returncode == 130, err  # interrupted, as asked
     assert f"ws://127.0.0.1:{port}" in err
     with open(bag, "rb") as fh:
