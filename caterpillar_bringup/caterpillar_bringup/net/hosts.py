@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..launch import RunFailed, failure, pick_domain
+from ..launch import RunFailed, _die_with_parent, failure, pick_domain
 from ..runfile import Part, RunSpec, split_segments
 from .errors import NetError
 from .sysdeps import require
@@ -296,9 +296,3 @@ def _host_failure(failed, logs, layout, net) -> RunFailed:
                    node=m.group(1) if m else None, status=int(m.group(2)) if m else None,
                    host=f"host {i} ({net.addresses[i]})")
 
-
-def _die_with_parent() -> None:
-    import ctypes
-
-    libc = ctypes.CDLL("libc.so.6", use_errno=True)
-    libc.prctl(1, signal.SIGTERM)
