@@ -15,13 +15,13 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.foxglove_client import Client, free_port, ros2_decoder
+from tests.test_graph import wait_for_line
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,15 +53,6 @@ def stop(proc: subprocess.Popen, timeout: float = 30) -> tuple[str, str]:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     return finish(proc, timeout)
-
-
-def wait_for_line(path: Path, needle: str, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and needle in path.read_text(errors="replace"):
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"{needle!r} never appeared in {path}")
 
 
 def bag_messages(path: Path, topic: str) -> dict[int, tuple[bytes, object]]:
