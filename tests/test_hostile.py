@@ -189,8 +189,9 @@ class Fuzzer:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
         from caterpillar_msgs.msg import BodyState
-        from plant_sim.node import STATE_QOS
 
         self.rclpy = rclpy
         self.ctx = rclpy.Context()
@@ -200,7 +201,10 @@ class Fuzzer:
         self.ex.add_node(self.node)
         self.tick = -1
         self.run_id = None  # the run's, once known: only its body states tell the fuzzer the tick
-        self.node.create_subscription(BodyState, "/caterpillar/body/state", self._on_state, STATE_QOS)
+        # the newest state only: a reader keeping the plant's history (STATE_QOS) falls behind a
+        # fast lockstep run by a thousand ticks, and "the coming ticks" would be long past
+        newest = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.node.create_subscription(BodyState, "/caterpillar/body/state", self._on_state, newest)
         self.pubs = {}
 
     def _on_state(self, msg) -> None:
@@ -407,12 +411,18 @@ def test_a_second_publisher_mixing_values_into_a_lockstep_run_fails_it_naming_bo
         run_id = fz.run_id = _run_id(tmp_path)
         wait_for_line(tmp_path / "plant.log", "graph complete", 90)
         fz.spin_until(lambda: fz.tick >= 50)
-        msgs = []
-        for t in range(fz.tick + 5, fz.tick + 45):  # plausible phases for the coming ticks, this run's id
-            m = SegmentPhase(segment=1, tick=t, theta=rng.uniform(0, 6.28), resting_length=0.5, run_id=run_id)
-            m.header.frame_id = "body"
-            msgs.append(m)
-        fz.send("/caterpillar/segment_1/phase", msgs, 3)
+        pub = fz.publisher("/caterpillar/segment_1/phase", SegmentPhase, 3)
+        # Aim every burst at the ticks just ahead of the graph's tick as of now: a fixed range
+        # computed once is in the past before it arrives when the graph runs fast (it did in CI).
+        sent = 0
+        while proc.poll() is None and sent < 2000:
+            fz.ex.spin_once(timeout_sec=0.01)  # the newest body state
+            for t in range(fz.tick + 2, fz.tick + 12):  # plausible phases for the coming ticks, this run's id
+                m = SegmentPhase(segment=1, tick=t, theta=rng.uniform(0, 6.28), resting_length=0.5, run_id=run_id)
+                m.header.frame_id = "body"
+                pub.publish(m)
+                sent += 1
+            time.sleep(PAUSE)
         out, err = proc.communicate(timeout=120)
     finally:
         fz.close()
