@@ -86,12 +86,16 @@ class Run:
                  reconnect: float = 0.0, executor: str = "events", parts: Sequence[str | Part] | None = None,
                  run_file: str | Path | None = None, log_dir: str | Path | None = None,
                  hosts: int | None = None, loss: float = 0.0, progress: bool = False,
-                 foxglove: int | None = None) -> None:
+                 foxglove: int | None = None, secure: str | Path | None = None, tls_name: str | None = None) -> None:
         """`set`: model parameters for every node (as `--set NAME=VALUE`); `segment_params`:
         per-segment overrides, e.g. {3: {"sigma": 0.5}}; `parts`: this host's share (default
         all); `run_file`: written at start (then the other hosts take it); `hosts`: the run on
         that many hosts simulated here (network namespaces, root), `loss` on their links;
-        `foxglove`: also serve this host's share to Foxglove on that port (live/foxglove.py)."""
+        `foxglove`: also serve this host's share to Foxglove on that port (live/foxglove.py);
+        `secure`: a folder from `caterpillar certs`: every participant over TLS with the run's
+        authority (net/tls.py), this host's certificate `tls_name` (with `hosts`: host0,
+        host1, ...). Fast DDS reads its transports once per process: start a secure run
+        before anything else in the process uses ROS."""
         if hosts is not None and (parts or run_file is not None):
             raise LaunchError("hosts places every part itself: no parts or run file with it")
         if loss and hosts is None:
@@ -111,23 +115,34 @@ class Run:
                                 startup_timeout=startup_timeout, discovery_timeout=discovery_timeout,
                                 executor=executor, subnet=subnet or run_file is not None or hosts is not None,
                                 record=record is not None, extra_remaps=list(remaps), hardware=hardware,
-                                calibration=calibration, reconnect=reconnect, discovery_server=discovery_server)
+                                calibration=calibration, reconnect=reconnect, discovery_server=discovery_server,
+                                secure=secure is not None)
         for k, values in (segment_params or {}).items():
             _override_segment(spec, cfg, int(k), values)
         self._init(spec, parts, record, log_dir, progress, cfg.name, foxglove)
         self._run_file = Path(run_file) if run_file is not None else None
         self._hosts, self._loss = hosts, loss
+        self._secure = _identity(secure, tls_name, hosts)
 
     @classmethod
     def from_run_file(cls, path: str | Path, parts: Sequence[str | Part] | None = None, *,
                       log_dir: str | Path | None = None, progress: bool = False,
-                      foxglove: int | None = None) -> "Run":
-        """This host's `parts` of the run a run file describes (all parts by default)."""
+                      foxglove: int | None = None, secure: str | Path | None = None,
+                      tls_name: str | None = None) -> "Run":
+        """This host's `parts` of the run a run file describes (all parts by default);
+        `secure`/`tls_name`: this host's certificate, for a run described as secure."""
         self = cls.__new__(cls)
         spec = RunSpec.load(path)
+        if spec.secure and secure is None:
+            raise LaunchError(f"{path} describes a secure run: give --secure DIR (the run's authority and this "
+                              f"host's certificate)")
+        if secure is not None and not spec.secure:
+            raise LaunchError(f"{path} describes a run that is not secure: drop --secure (or describe a new run "
+                              f"with it)")
         self._init(spec, parts, None, log_dir, progress, spec.config, foxglove)
         self._run_file = None
         self._hosts, self._loss = None, 0.0
+        self._secure = _identity(secure, tls_name, None)
         return self
 
     def _init(self, spec: RunSpec, parts, record, log_dir, progress, name: str, foxglove: int | None = None) -> None:
@@ -149,11 +164,12 @@ class Run:
         self._result: dict[str, Any] | None = None
         self._error: BaseException | None = None
         self._steer = None
+        self._server_part: list[Part] = []
 
     # ------------------------------------------------------------------ lifecycle
     @property
     def parts(self) -> list[Part]:
-        return (self._parts_given or all_parts(self.spec, self._record)) + self._foxglove
+        return self._server_part + (self._parts_given or all_parts(self.spec, self._record)) + self._foxglove
 
     @property
     def run_id(self) -> str:
@@ -172,9 +188,16 @@ class Run:
             from .net.hosts import SimulatedHosts
 
             SimulatedHosts(self._hosts, self._loss)  # bad values and a missing root or tool: refused here
-        elif self.spec.domain < 0:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = self.spec.discovery.range
-            self.spec.domain = _launch._free_domain()
+        else:
+            if self.spec.discovery.server == "auto":  # on this host, started with the run
+                self.spec.discovery.server = f"127.0.0.1:{_launch.free_tcp_port()}"
+                if not self._parts_given:
+                    self._server_part = [Part("discovery-server")]
+            if self.spec.domain < 0 and self.spec.secure:  # no probe: it would fix this process's transports
+                self.spec.domain = _launch.pick_domain()
+            elif self.spec.domain < 0:
+                os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = self.spec.discovery.range
+                self.spec.domain = _launch._free_domain()
         if self._run_file is not None:
             if self._run_file.exists():
                 raise RunFileError(f"{self._run_file} exists: use Run.from_run_file to take it, or remove it")
@@ -190,11 +213,11 @@ class Run:
 
                 self._result = run_on_simulated_hosts(self.spec, self._hosts, loss=self._loss, record=self._record,
                                                       log_dir=self._log_dir, progress=self._progress,
-                                                      stop=self._stop)
+                                                      stop=self._stop, secure=self._secure)
             else:
                 self._result = _launch.run_parts(self.spec, self.parts, log_dir=self._log_dir,
                                                  progress=self._progress, stop=self._stop,
-                                                 on_monitor=self._on_monitor)
+                                                 on_monitor=self._on_monitor, identity=self._secure)
         except BaseException as exc:  # re-raised in the caller's thread by wait()
             self._error = exc
         finally:
@@ -387,3 +410,22 @@ class _Steering:
     def close(self) -> None:
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.ctx)
+
+
+def _identity(secure, tls_name, hosts):
+    """This host's checked certificate (net/tls.py); with simulated hosts, the folder
+    (each host takes hostI), checked for every host now."""
+    if secure is None:
+        if tls_name is not None:
+            raise LaunchError("--tls-name names a certificate of --secure DIR: give --secure too")
+        return None
+    from .net import tls
+
+    if hosts is not None:
+        if tls_name is not None:
+            raise LaunchError("with --hosts every simulated host takes its own certificate (host0, host1, ...): "
+                              "no --tls-name")
+        for i in range(hosts):
+            tls.identity(secure, f"host{i}")
+        return Path(secure).resolve()
+    return tls.identity(secure, tls_name)

@@ -95,7 +95,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
         if given:
             raise runfile.RunFileError(f"{run_file} already describes the run: drop {', '.join(given)} "
                                        f"(or remove the file to describe a new run)")
-        run = Run.from_run_file(run_file, args.part, log_dir=args.log_dir, progress=progress, foxglove=args.foxglove)
+        run = Run.from_run_file(run_file, args.part, log_dir=args.log_dir, progress=progress, foxglove=args.foxglove,
+                                secure=args.secure, tls_name=args.tls_name)
     else:
         run = Run(args.config, segments=args.segments, duration=args.duration, seed=args.seed,
                   set=config.parse_set(args.set), realtime=args.realtime, domain=args.domain, record=args.record,
@@ -105,7 +106,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
                   discovery_server=args.discovery_server or "", hardware=args.hardware,
                   calibration=args.calibration, reconnect=args.reconnect, executor=args.executor,
                   parts=args.part, run_file=run_file, log_dir=args.log_dir, hosts=args.hosts, loss=args.loss,
-                  progress=progress, foxglove=args.foxglove)
+                  progress=progress, foxglove=args.foxglove, secure=args.secure, tls_name=args.tls_name)
     previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)  # a clean stop, as Ctrl-C
     try:
         with run:
@@ -130,11 +131,23 @@ def cmd_discovery_server(args: argparse.Namespace) -> int:
 
     from . import launch
 
-    cmd = launch.discovery_server_command(args.host, args.port)
-    print(f"caterpillar discovery-server: Fast DDS Discovery Server on {args.host}:{args.port}; start the "
-          f"run with --discovery-server {args.host if args.host != '0.0.0.0' else 'THIS_HOST'}:{args.port}",
-          file=sys.stderr, flush=True)
-    proc = subprocess.Popen(cmd, env=dict(os.environ))
+    env = dict(os.environ)
+    if args.secure:
+        from .net import tls
+
+        if args.host == "0.0.0.0":
+            raise launch.LaunchError("discovery-server --secure: give --host ADDRESS, the address the run's "
+                                     "participants connect to")
+        files = tls.identity(args.secure, args.tls_name).write(tempfile.mkdtemp(prefix="caterpillar-secure-"),
+                                                                f"{args.host}:{args.port}")
+        env = tls.apply(env, files, server_process=True)
+        cmd = launch.secure_discovery_server_command(str(files.server))
+    else:
+        cmd = launch.discovery_server_command(args.host, args.port)
+    print(f"caterpillar discovery-server: Fast DDS Discovery Server on {args.host}:{args.port}"
+          f"{' (TLS over TCP)' if args.secure else ''}; start the run with --discovery-server "
+          f"{args.host if args.host != '0.0.0.0' else 'THIS_HOST'}:{args.port}", file=sys.stderr, flush=True)
+    proc = subprocess.Popen(cmd, env=env)
     try:
         return proc.wait()
     except KeyboardInterrupt:
@@ -148,6 +161,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     from . import launch, recorder
 
+    _join(args)
     if args.domain is not None:
         os.environ["ROS_DOMAIN_ID"] = str(launch.validate_domain(args.domain))
     argv = ["recorder", args.path, "--flush-period", str(args.flush_period)]
@@ -214,7 +228,40 @@ def cmd_recover(args: argparse.Namespace) -> int:
 def _domain(args) -> int | None:
     from . import launch
 
+    _join(args)
     return None if args.domain is None else launch.validate_domain(args.domain)
+
+
+def _join(args) -> None:
+    """How a tool joins a run: through its Discovery Server (--discovery-server), over TLS
+    with this host's certificate (--secure DIR). Set before this process makes a participant."""
+    import os
+
+    server = getattr(args, "discovery_server", None)
+    if getattr(args, "secure", None):
+        from . import launch
+        from .net import tls
+
+        if not server:
+            raise launch.LaunchError("--secure needs --discovery-server HOST:PORT, the run's server "
+                                     "(discovery.server in its run file)")
+        files = tls.identity(args.secure, args.tls_name).write(tempfile.mkdtemp(prefix="caterpillar-secure-"),
+                                                                server)
+        env = tls.apply(dict(os.environ), files)
+        os.environ.clear()
+        os.environ.update(env)
+    elif server:
+        os.environ.update({"ROS_DISCOVERY_SERVER": server, "ROS_SUPER_CLIENT": "TRUE",
+                           "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
+
+
+def _add_secure_options(p: argparse.ArgumentParser, server: bool = True) -> None:
+    if server:
+        p.add_argument("--discovery-server", metavar="HOST:PORT", help="join the run through its Discovery Server")
+    p.add_argument("--secure", metavar="DIR", help="TLS with the run's authority and this host's certificate, from "
+                   "caterpillar certs DIR (needs --discovery-server); see README, Secure runs")
+    p.add_argument("--tls-name", metavar="NAME", help="this host's certificate in DIR (default: the host name, or "
+                   "the only one)")
 
 
 def cmd_topics(args: argparse.Namespace) -> int:
@@ -316,6 +363,20 @@ def _port(text: str) -> int:
     if not 0 < port < 65536:
         raise argparse.ArgumentTypeError(f"invalid port {port}: a number 1-65535")
     return port
+
+
+def cmd_certs(args: argparse.Namespace) -> int:
+    import socket
+
+    from .net import tls
+
+    names = args.hosts or [socket.gethostname()]
+    written = tls.make_certs(args.dir, names, days=args.days)
+    d = Path(args.dir)
+    print(f"caterpillar certs: authority {d / 'ca.crt'} (its key {d / 'ca.key'} signs new hosts: keep it off the "
+          f"robots); {', '.join(str(w) for w in written)} with keys, valid {args.days} days. Give each host ca.crt "
+          f"and its own NAME.crt/NAME.key; run with --secure DIR", file=sys.stderr)
+    return 0
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -477,11 +538,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the same run on H hosts simulated here (network namespaces; needs root)")
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
                    help="with --hosts: drop this fraction of the packets entering every host (0 <= P < 1)")
+    _add_secure_options(p, server=False)
     p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("certs", help="a private certificate authority and a key and certificate per host, for --secure")
+    p.add_argument("dir", help="folder for ca.crt, ca.key and NAME.crt/NAME.key (an authority already there is reused)")
+    p.add_argument("--hosts", nargs="+", metavar="NAME", help="host names (default: this host's; with launch --hosts H: "
+                   "host0 ... host<H-1>)")
+    p.add_argument("--days", type=int, default=365, help="days the host certificates are valid (default 365)")
+    p.set_defaults(func=cmd_certs)
 
     p = sub.add_parser("discovery-server", help="run a Fast DDS Discovery Server for multi-host runs")
     p.add_argument("--host", default="0.0.0.0", help="address to listen on (default all)")
     p.add_argument("--port", type=int, default=11811)
+    _add_secure_options(p, server=False)
     p.set_defaults(func=cmd_discovery_server)
 
     p = sub.add_parser("record", help="record topics to MCAP (rosbag2 layout) until Ctrl-C")
@@ -491,6 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232)")
     p.add_argument("--sim-time", action="store_true", help="log times on /clock (for lockstep runs)")
     p.add_argument("--flush-period", type=float, default=0.5, help="seconds between chunk flushes")
+    _add_secure_options(p)
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("info", help="what a recording holds (like ros2 bag info)")
@@ -510,6 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232) of the graph")
         q.add_argument("--wait", type=float, default=5.0 if name in ("echo", "hz") else 1.5,
                        help="seconds to wait for discovery")
+        _add_secure_options(q)
         return q
 
     p = live("topics", "topics of a live graph: names, types, publisher and subscriber counts")
@@ -543,6 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232)")
     p.add_argument("--foxglove", nargs="?", type=_port, const=8765, metavar="PORT",
                    help="also serve the replay to Foxglove on ws://127.0.0.1:PORT (default 8765)")
+    _add_secure_options(p)
     p.set_defaults(func=cmd_replay)
 
     from .live.process import add_options
@@ -550,6 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("foxglove", help="serve a live graph to Foxglove over its WebSocket protocol")
     add_options(p)
     p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232) of the graph")
+    _add_secure_options(p)
     p.set_defaults(func=cmd_foxglove)
 
     p = sub.add_parser("analyze", help="summary (and figures) of a recorded run, from the recording alone")

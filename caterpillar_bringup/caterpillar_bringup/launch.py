@@ -170,11 +170,12 @@ class Child:
     proc: subprocess.Popen | None = None
     restarts: int = 0
     indices: tuple[int, ...] = ()  # the segments this process hosts
+    env: dict[str, str] | None = None  # its own environment instead of the run's (the secure Discovery Server)
 
     def start(self, env: dict[str, str], extra: list[str] | None = None) -> None:
         fh = open(self.log, "ab")
         self.proc = subprocess.Popen(self.cmd + (extra or []), stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     env=env, preexec_fn=_die_with_parent)
+                                     env=self.env if self.env is not None else env, preexec_fn=_die_with_parent)
         fh.close()
 
     def reason(self) -> str:
@@ -351,7 +352,7 @@ def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = N
              record_dt: float = 0.1, extra_remaps: list[str] | None = None, hardware: str | None = None,
              calibration: str | None = None, reconnect: float = 0.0, discovery_server: str = "",
              heartbeat_ms: float | None = None, discovery_timeout: float | None = None,
-             run_id: str | None = None) -> RunSpec:
+             run_id: str | None = None, secure: bool = False) -> RunSpec:
     """The run description every host of the run reads (validated before anything starts)."""
     input_timeout, startup_timeout, reconnect = float(input_timeout), float(startup_timeout), float(reconnect)
     discovery_timeout = float(discovery_timeout) if discovery_timeout is not None else None
@@ -367,6 +368,8 @@ def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = N
               f"({LOCALHOST_MAX_SEGMENT_PROCESSES}); hosting {nodes_per_process} segment nodes per process "
               f"(use --subnet for one process each)", file=sys.stderr)
     run_id = run_id or new_run_id()
+    if secure:  # TLS over TCP: participants find each other through the run's Discovery Server
+        discovery_server = discovery_server or "auto"
     if discovery_timeout is not None and not (discovery_timeout > 0):
         raise LaunchError(f"invalid --discovery-timeout {discovery_timeout}: must be > 0 s")
     params = node_parameters(cfg, clock_mode, input_timeout, startup_timeout=startup_timeout, run_id=run_id,
@@ -394,7 +397,11 @@ def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = N
                    discovery_timeout=params[f"{NAMESPACE}/plant"]["ros__parameters"]["discovery_timeout"],
                    monitor=monitor, recorder=bool(record), record_dt=record_dt, remaps=remaps,
                    # runs that leave this host get the profile for lossy links (net/dds.py)
-                   heartbeat_ms=heartbeat_ms if heartbeat_ms is not None else (20.0 if subnet or discovery_server else 0.0))
+                   # (not over TCP, the secure mode: it repairs losses itself, and the faster heartbeats
+                   # only add to the burst that stalls Fast DDS 2.14's TLS channel, net/tls.py)
+                   heartbeat_ms=heartbeat_ms if heartbeat_ms is not None else
+                   (20.0 if (subnet or discovery_server) and not secure else 0.0),
+                   secure=secure)
     plant["expect_nodes"] = spec.node_names()
     return spec
 
@@ -411,7 +418,8 @@ def run(cfg: ModelConfig, *, domain: int | None = None, progress: bool = False, 
     return run_parts(spec, parts, log_dir=log_dir, progress=progress)
 
 
-def _part_children(spec: RunSpec, parts: list[Part], run_dir: Path, params_file: Path) -> list[Child]:
+def _part_children(spec: RunSpec, parts: list[Part], run_dir: Path, params_file: Path,
+                   server_env: dict[str, str] | None = None) -> list[Child]:
     ros = ["--ros-args", "-r", f"__ns:={NAMESPACE}", "--params-file", str(params_file)]
     py = sys.executable
     extra = spec.remaps
@@ -438,8 +446,11 @@ def _part_children(spec: RunSpec, parts: list[Part], run_dir: Path, params_file:
             if not host:
                 raise LaunchError("--part discovery-server needs the run's discovery.server HOST:PORT "
                                   "(caterpillar launch --discovery-server HOST:PORT)")
-            children.append(Child("discovery-server", discovery_server_command(host, int(port)),
-                                  run_dir / "discovery_server.log"))
+            if server_env is not None:  # secure: TLS over TCP, from its profile
+                cmd = secure_discovery_server_command(server_env["FASTRTPS_DEFAULT_PROFILES_FILE"])
+            else:
+                cmd = discovery_server_command(host, int(port))
+            children.append(Child("discovery-server", cmd, run_dir / "discovery_server.log", env=server_env))
         elif part.kind == "segments":
             K = spec.n_oscillators
             for start in range(part.first, part.last + 1, spec.nodes_per_process):
@@ -463,16 +474,33 @@ def discovery_server_command(host: str, port: int) -> list[str]:
     return [str(exe), "-i", "0", "-l", host, "-p", str(port)]
 
 
+def secure_discovery_server_command(profile: str) -> list[str]:
+    """The run's Discovery Server over TLS (its locator, port and certificate are in the profile)."""
+    return [discovery_server_command("127.0.0.1", 0)[0], "-x", str(profile)]
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
 def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, progress: bool = False,
-              stop: threading.Event | None = None, on_monitor=None) -> dict[str, Any]:
+              stop: threading.Event | None = None, on_monitor=None, identity=None) -> dict[str, Any]:
     """Start this host's share of a run, supervise it until the run ends, and return the
     summary (with the monitor part) or what this host did.
 
     `stop` (an Event) ends the run early: the summary is of the ticks so far, with
-    "stopped": true. `on_monitor(monitor)` is called once the monitor follows the run."""
+    "stopped": true. `on_monitor(monitor)` is called once the monitor follows the run.
+    `identity` (net/tls.py): this host's certificate, for a secure run."""
     kinds = {p.kind for p in parts}
     if not parts:
         raise LaunchError("no part to run")
+    if spec.secure and identity is None:
+        raise LaunchError(f"run {spec.run_id} is secure: give --secure DIR (the run's authority and this "
+                          f"host's certificate, from caterpillar certs)")
+    if identity is not None and not spec.secure:
+        raise LaunchError(f"run {spec.run_id} is not secure: --secure is for runs described with it")
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-run-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     params_file = run_dir / "params.yaml"
@@ -485,19 +513,32 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
     env["ROS_DOMAIN_ID"] = str(spec.domain)
     env.setdefault("ROS_LOG_DIR", str(run_dir))
     env["PYTHONUNBUFFERED"] = "1"
-    if spec.heartbeat_ms > 0 and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:  # a user's own profile wins
+    if spec.heartbeat_ms > 0 and not spec.secure and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:
+        # a user's own profile wins; a secure run's profile has these settings too
         from .net.dds import write_profile
 
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(write_profile(run_dir, spec.heartbeat_ms))
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTRTPS_DEFAULT_PROFILES_FILE"]
     os.environ.update(spec.discovery.environment(super_client=True))  # the monitor too
+    server_env = None
+    if spec.secure:  # TLS over TCP only (net/tls.py); the monitor in this process too
+        from .net import tls
+
+        files = identity.write(run_dir, spec.discovery.server, spec.heartbeat_ms)
+        if (warning := tls.socket_buffer_warning()) is not None:
+            print(f"caterpillar launch: warning: {warning}", file=sys.stderr)
+        env = tls.apply(env, files)
+        server_env = tls.apply(env, files, server_process=True)
+        for k in tls.INSECURE_VARIABLES:
+            os.environ.pop(k, None)
+        os.environ.update(files.environment())
 
     has_plant, has_monitor = "plant" in kinds, "monitor" in kinds
     every = max(1, round(spec.record_dt / spec.control_dt))
     name = "monitor" if has_monitor else "launcher_" + "_".join(p.slug for p in parts)[:60]
     monitor = Monitor(spec.domain, every, spec.segments, spec.run_id, name=name,
                       follow_state=has_monitor or spec.respawn)
-    children = _part_children(spec, parts, run_dir, params_file)
+    children = _part_children(spec, parts, run_dir, params_file, server_env)
     where = f" on {os.environ.get('CATERPILLAR_HOST') or socket.gethostname()}" if not has_plant else ""
 
     main_thread = threading.current_thread() is threading.main_thread()

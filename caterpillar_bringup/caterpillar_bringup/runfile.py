@@ -75,6 +75,7 @@ class RunSpec:
     record_dt: float = 0.1
     heartbeat_ms: float = 0.0  # > 0: the Fast DDS profile for lossy links (net/dds.py); 0: Fast DDS defaults
     remaps: dict[str, list[str]] = field(default_factory=dict)
+    secure: bool = False  # TLS over TCP with the run's authority (net/tls.py); needs discovery.server
 
     @property
     def n_oscillators(self) -> int:
@@ -149,6 +150,8 @@ class RunSpec:
                                f"{', '.join(RANGES)}")
         if self.discovery.server and not re.fullmatch(r"[^:\s]+:\d{1,5}", self.discovery.server):
             raise RunFileError(f"{where}: invalid discovery.server {self.discovery.server!r}: use HOST:PORT")
+        if self.secure and not self.discovery.server:
+            raise RunFileError(f"{where}: a secure run needs discovery.server HOST:PORT (its Discovery Server)")
         if not isinstance(self.parameters, dict) or f"{NAMESPACE}/plant" not in self.parameters:
             bad("parameters", f"needs an entry for {NAMESPACE}/plant")
         if self.nodes_per_process < 1:

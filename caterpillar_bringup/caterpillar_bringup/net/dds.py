@@ -18,13 +18,12 @@ def _duration(ms: float) -> str:
     return f"<sec>{ns // 1_000_000_000}</sec><nanosec>{ns % 1_000_000_000}</nanosec>"
 
 
-def profile_xml(heartbeat_ms: float) -> str:
+def endpoint_profiles_xml(heartbeat_ms: float) -> str:
+    """The writer and reader profiles (inside <profiles>); empty for Fast DDS's defaults."""
+    if heartbeat_ms <= 0:
+        return ""
     zero = _duration(0)
-    return f"""<?xml version="1.0" encoding="UTF-8" ?>
-<!-- caterpillar: reliable repair for lossy links (caterpillar_bringup/net/dds.py) -->
-<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <profiles>
-    <data_writer profile_name="caterpillar_writer" is_default_profile="true">
+    return f"""    <data_writer profile_name="caterpillar_writer" is_default_profile="true">
       <times>
         <initialHeartbeatDelay>{zero}</initialHeartbeatDelay>
         <heartbeatPeriod>{_duration(heartbeat_ms)}</heartbeatPeriod>
@@ -38,7 +37,15 @@ def profile_xml(heartbeat_ms: float) -> str:
         <heartbeatResponseDelay>{zero}</heartbeatResponseDelay>
       </times>
     </data_reader>
-  </profiles>
+"""
+
+
+def profile_xml(heartbeat_ms: float) -> str:
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- caterpillar: reliable repair for lossy links (caterpillar_bringup/net/dds.py) -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+{endpoint_profiles_xml(heartbeat_ms)}  </profiles>
 </dds>
 """
 

@@ -178,8 +178,10 @@ def place(spec: RunSpec, hosts: int, record: str | None) -> list[list[Part]]:
 
 
 def run_on_simulated_hosts(spec: RunSpec, hosts: int, *, loss: float = 0.0, record: str | None = None,
-                           log_dir: str | None = None, progress: bool = False, stop=None) -> dict[str, Any]:
-    """The run on `hosts` simulated hosts; the same summary as one host gives."""
+                           log_dir: str | None = None, progress: bool = False, stop=None,
+                           secure: str | Path | None = None) -> dict[str, Any]:
+    """The run on `hosts` simulated hosts; the same summary as one host gives. `secure`: a
+    folder from `caterpillar certs` with certificates host0, host1, ... (net/tls.py)."""
     import tempfile
 
     run_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="caterpillar-hosts-"))
@@ -188,7 +190,7 @@ def run_on_simulated_hosts(spec: RunSpec, hosts: int, *, loss: float = 0.0, reco
         prepare(spec, net)
         layout = place(spec, hosts, record)
         run_file = spec.write(run_dir / "run.yaml")
-        return run_parts_on(net, spec, layout, run_file, run_dir, progress=progress, stop=stop)
+        return run_parts_on(net, spec, layout, run_file, run_dir, progress=progress, stop=stop, secure=secure)
 
 
 def prepare(spec: RunSpec, net: SimulatedHosts) -> None:
@@ -202,9 +204,11 @@ def prepare(spec: RunSpec, net: SimulatedHosts) -> None:
 
 
 def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], run_file: Path, run_dir: Path,
-                 *, progress: bool = False, on_started=None, stop=None) -> dict[str, Any]:
+                 *, progress: bool = False, on_started=None, stop=None,
+                 secure: str | Path | None = None) -> dict[str, Any]:
     """Start one `caterpillar launch --part ...` per host that has parts; wait for them;
-    return the monitor's summary. `on_started(procs)` lets a caller inject faults."""
+    return the monitor's summary. `on_started(procs)` lets a caller inject faults;
+    `secure`: the certificate folder, host i taking certificate hostI."""
     procs: dict[int, subprocess.Popen] = {}
     logs: dict[int, Path] = {}
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -217,6 +221,8 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
                    "--log-dir", str(run_dir / f"host{i}"), "--json"]
             for p in parts:
                 cmd += ["--part", str(p)]
+            if secure is not None:
+                cmd += ["--secure", str(secure), "--tls-name", f"host{i}"]
             host_env = dict(env, CATERPILLAR_HOST=f"host {i} ({net.addresses[i]})")
             with open(logs[i], "wb") as err:
                 procs[i] = subprocess.Popen(net.exec(i, cmd), stdout=subprocess.PIPE, stderr=err,
