@@ -192,11 +192,12 @@ def leaves_nothing(tmp_path):
 
 def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: float, hosts: int, *,
                  loss: float = 0.0, layout=None, faults=None, record: str | None = None, seed: int = 0,
-                 sets: dict | None = None, **describe):
+                 sets: dict | None = None, secure: Path | None = None, **describe):
     """One run on simulated hosts through the same code as `launch --hosts`, with a hook
     for faults: `faults(net, procs)` runs in a thread once every host is started."""
     cfg = config.load(model, {"segments": n, "duration": duration, "seed": seed, **(sets or {})})
-    spec = launch.describe(cfg, domain=domain, subnet=True, record=record is not None, **describe)
+    spec = launch.describe(cfg, domain=domain, subnet=True, record=record is not None, secure=secure is not None,
+                           **describe)
     with nethosts.SimulatedHosts(hosts, loss) as net:
         nethosts.prepare(spec, net)
         layout = layout(spec) if layout else nethosts.place(spec, hosts, record)
@@ -209,7 +210,8 @@ def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: floa
                 th.start()
                 threads.append(th)
         try:
-            return cfg, nethosts.run_parts_on(net, spec, layout, run_file, tmp_path, on_started=started)
+            return cfg, nethosts.run_parts_on(net, spec, layout, run_file, tmp_path, on_started=started,
+                                              secure=secure)
         finally:
             for th in threads:
                 th.join(timeout=30)

@@ -141,7 +141,7 @@ def cmd_discovery_server(args: argparse.Namespace) -> int:
         files = tls.identity(args.secure, args.tls_name).write(tempfile.mkdtemp(prefix="caterpillar-secure-"),
                                                                 f"{args.host}:{args.port}")
         env = tls.apply(env, files, server_process=True)
-        cmd = launch.secure_discovery_server_command(str(files.server))
+        cmd = launch.secure_discovery_server_command()
     else:
         cmd = launch.discovery_server_command(args.host, args.port)
     print(f"caterpillar discovery-server: Fast DDS Discovery Server on {args.host}:{args.port}"

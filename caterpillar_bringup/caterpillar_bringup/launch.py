@@ -447,7 +447,7 @@ def _part_children(spec: RunSpec, parts: list[Part], run_dir: Path, params_file:
                 raise LaunchError("--part discovery-server needs the run's discovery.server HOST:PORT "
                                   "(caterpillar launch --discovery-server HOST:PORT)")
             if server_env is not None:  # secure: TLS over TCP, from its profile
-                cmd = secure_discovery_server_command(server_env["FASTRTPS_DEFAULT_PROFILES_FILE"])
+                cmd = secure_discovery_server_command()
             else:
                 cmd = discovery_server_command(host, int(port))
             children.append(Child("discovery-server", cmd, run_dir / "discovery_server.log", env=server_env))
@@ -474,9 +474,10 @@ def discovery_server_command(host: str, port: int) -> list[str]:
     return [str(exe), "-i", "0", "-l", host, "-p", str(port)]
 
 
-def secure_discovery_server_command(profile: str) -> list[str]:
-    """The run's Discovery Server over TLS (its locator, port and certificate are in the profile)."""
-    return [discovery_server_command("127.0.0.1", 0)[0], "-x", str(profile)]
+def secure_discovery_server_command() -> list[str]:
+    """The run's Discovery Server over TLS: its locator, port and certificate are in the profile
+    its environment names (FASTRTPS_DEFAULT_PROFILES_FILE, server_process=True; net/secure_server.py)."""
+    return [sys.executable, "-m", "caterpillar_bringup.net.secure_server"]
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:

@@ -212,6 +212,7 @@ class Identity:
         <type>TCPv4</type>
         <sendBufferSize>{SOCKET_BUFFER}</sendBufferSize>
         <receiveBufferSize>{SOCKET_BUFFER}</receiveBufferSize>
+        <enable_tcp_nodelay>true</enable_tcp_nodelay>
         <listening_ports><port>{listen}</port></listening_ports>
         <tls>
           <private_key_file>{escape(str(self.key))}</private_key_file>
