@@ -165,8 +165,8 @@ def _shm_mapped(ns: str) -> list[str]:
 @pytest.mark.ros
 @pytest.mark.slow
 @needs_hosts()
-def test_a_secure_run_on_three_hosts_equals_the_reference_and_outsiders_get_nothing(ros_domain, tmp_path,
-                                                                                   leaves_nothing):
+@pytest.mark.usefixtures("leaves_nothing")
+def test_a_secure_run_on_three_hosts_equals_the_reference_and_outsiders_get_nothing(ros_domain, tmp_path):
     certs, other = tmp_path / "certs", tmp_path / "other"
     tls.make_certs(certs, ["host0", "host1", "host2", "host3"])
     tls.make_certs(other, ["host3"])
