@@ -189,6 +189,9 @@ class Run:
 
             SimulatedHosts(self._hosts, self._loss)  # bad values and a missing root or tool: refused here
         else:
+            if self.spec.discovery.server == "auto" and self._parts_given:
+                raise LaunchError("a run split into parts needs --discovery-server HOST:PORT, an address every "
+                                  "host reaches (auto serves this host only; with --part discovery-server on it)")
             if self.spec.discovery.server == "auto":  # on this host, started with the run
                 self.spec.discovery.server = f"127.0.0.1:{_launch.free_tcp_port()}"
                 if not self._parts_given:
