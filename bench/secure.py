@@ -37,6 +37,8 @@ def launch(mode: str, clock: str, certs: Path, args) -> dict:
         cmd += ["--realtime", "--set", "feedback=rescaled"]
     if args.hosts:
         cmd += ["--hosts", str(args.hosts)]
+    if args.nodes_per_process > 1:
+        cmd += ["--nodes-per-process", str(args.nodes_per_process)]
     if mode == "secure":
         cmd += ["--secure", str(certs)] + ([] if args.hosts else ["--tls-name", "local"])
     else:
@@ -57,6 +59,8 @@ def main(argv=None) -> int:
     ap.add_argument("--lockstep-s", type=float, default=10.0, help="simulated seconds of a lockstep run")
     ap.add_argument("--realtime-s", type=float, default=15.0, help="seconds of a real-time run")
     ap.add_argument("--hosts", type=int, help="on H simulated hosts (network namespaces, root)")
+    ap.add_argument("--nodes-per-process", type=int, default=1, metavar="K",
+                    help="segment nodes per process, both modes (default 1: one process per segment)")
     ap.add_argument("--json", metavar="PATH", help="also write the results here")
     args = ap.parse_args(argv)
 
@@ -80,6 +84,7 @@ def main(argv=None) -> int:
         return statistics.median(f(s) for s in rows[(mode, clock)])
 
     result = {"segments": args.segments, "hosts": args.hosts or 1, "repeats": args.repeats,
+              "nodes_per_process": args.nodes_per_process,
               "load_average": [min(load), max(load)], "modes": {}}
     for mode in ("plain", "secure"):
         rt = lambda f: med(mode, "realtime", lambda s: s["realtime"][f])  # noqa: E731
@@ -94,7 +99,8 @@ def main(argv=None) -> int:
     result["ratios_secure_over_plain"] = {k: (s[k] / p[k] if p[k] else float("nan")) for k in p}
 
     where = f"{args.hosts} simulated hosts" if args.hosts else "this host"
-    print(f"\nsecure vs plain, Model ii N = {args.segments} on {where}; medians of {args.repeats} runs each, "
+    print(f"\nsecure vs plain, Model ii N = {args.segments} on {where}, {args.nodes_per_process} segment node(s) per "
+          f"process; medians of {args.repeats} runs each, "
           f"interleaved; load average {min(load):.1f}-{max(load):.1f}")
     print(f"{'':32s} {'plain':>10s} {'secure':>10s} {'secure/plain':>13s}")
     for k in p:

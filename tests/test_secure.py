@@ -223,3 +223,54 @@ def test_a_secure_run_on_three_hosts_equals_the_reference_and_outsiders_get_noth
     assert seen["shm"] == {0: [], 1: [], 2: []}, seen["shm"]  # no shared memory past the TLS transport
     for log in tmp_path.glob("host*/*.log"):
         assert "outsider" not in log.read_text(errors="replace"), log
+
+
+@pytest.mark.ros
+def test_a_secure_run_in_parts_with_a_recorder_tool_of_the_run(ros_domain, tmp_path):
+    from caterpillar_bringup import config
+    from caterpillar_bringup.bag import reader
+    from tests.test_graph import wait_for_line
+
+    certs = tmp_path / "certs"
+    tls.make_certs(certs, ["a", "b"])
+    server, run, bag = f"127.0.0.1:{launch.free_tcp_port()}", tmp_path / "run.yaml", tmp_path / "run.mcap"
+    (tmp_path / "a").mkdir()
+    first = subprocess.Popen([EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", "4", "--json",
+                              "--domain", str(ros_domain), "--run-file", str(run), "--secure", str(certs),
+                              "--tls-name", "a", "--discovery-server", server, "--part", "discovery-server",
+                              "--part", "plant", "--part", "monitor", "--log-dir", str(tmp_path / "a")],
+                             stdout=subprocess.PIPE, stderr=open(tmp_path / "a.err", "wb"), text=True)
+    procs = [first]
+    try:
+        deadline = time.monotonic() + 60
+        while not run.exists():
+            assert time.monotonic() < deadline and first.poll() is None, (tmp_path / "a.err").read_text()
+            time.sleep(0.1)
+        forgot = subprocess.run([EXE, "launch", "--run-file", str(run), "--part", "segments=0-3"], capture_output=True,
+                                text=True, timeout=60)
+        assert forgot.returncode == 2 and "describes a secure run: give --secure DIR" in forgot.stderr, forgot.stderr
+        join = ["--secure", str(certs), "--tls-name", "b", "--discovery-server", server]
+        rec = subprocess.Popen([EXE, "record", str(bag), "--domain", str(ros_domain), "--sim-time", *join],
+                               stdout=subprocess.DEVNULL, stderr=open(tmp_path / "rec.err", "wb"))
+        procs.append(rec)
+        wait_for_line(tmp_path / "rec.err", "recording", 60)
+        segs = subprocess.Popen([EXE, "launch", "--run-file", str(run), "--part", "segments=0-3", "--json",
+                                 "--log-dir", str(tmp_path / "b"), "--secure", str(certs), "--tls-name", "b"],
+                                stdout=subprocess.DEVNULL, stderr=open(tmp_path / "b.err", "wb"))
+        procs.append(segs)
+        out, _ = first.communicate(timeout=180)
+        assert first.returncode == 0, (tmp_path / "a.err").read_text()
+        assert segs.wait(timeout=60) == 0, (tmp_path / "b.err").read_text()
+        time.sleep(1.0)  # the last states reach the recorder
+        rec.send_signal(2)
+        assert rec.wait(timeout=30) == 0, (tmp_path / "rec.err").read_text()
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+    s = json.loads(out.strip().splitlines()[-1])
+    ref = reference.simulate(config.load("model_ii", {"segments": 5, "duration": 4.0}))
+    np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+    counts = {name: t.count for name, t in reader.info(str(bag)).topics.items()}
+    assert counts.get("/caterpillar/body/state") == 401, counts  # every tick, through TLS
