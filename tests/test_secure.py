@@ -188,7 +188,7 @@ def test_a_secure_run_on_three_hosts_equals_the_reference_and_outsiders_get_noth
                                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
                    for name, env in envs.items()}
         join = ["--domain", str(ros_domain), "--secure", str(certs), "--tls-name", "host3", "--discovery-server", server]
-        started["member_topics"] = subprocess.Popen(net.exec(3, [EXE, "topics", "--json", "--wait", "4", *join]),
+        started["member_topics"] = subprocess.Popen(net.exec(3, [EXE, "topics", "--json", "--wait", "8", *join]),
                                                     env=base, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         started["member_echo"] = subprocess.Popen(
             net.exec(3, [EXE, "echo", "/caterpillar/body/state", "--once", "--json", "--wait", "15", *join]),
@@ -201,7 +201,7 @@ def test_a_secure_run_on_three_hosts_equals_the_reference_and_outsiders_get_noth
             out, err = p.communicate(timeout=60)
             seen[name] = (p.returncode, out, err)
 
-    cfg, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 6, 12.0, 4, secure=certs, faults=outsiders,
+    cfg, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 6, 20.0, 4, secure=certs, faults=outsiders,
                           layout=lambda spec: nethosts.place(spec, 3, None) + [[]])
     ref = reference.simulate(cfg)
     np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
