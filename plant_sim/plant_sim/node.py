@@ -59,9 +59,12 @@ from .backend import BodyReading, SimulatedChain
 from .errors import ParameterError
 from .serial_backend import HardwareError, LinkLost  # pyserial itself is imported only by a serial backend
 
-EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
+# Writers keep 1,000 samples too: a KEEP_LAST writer drops its oldest sample even when a reader has not
+# acknowledged it, so with 20 a recorder starved for 20 ticks lost phases (73 of 302 once, at load 19);
+# a late joiner (a respawned segment) gets the older ones as "past" and drops them.
+EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Readers keep more: KEEP_LAST is per topic, shared by every writer on it, so another run's traffic or a
+# Readers keep as many: KEEP_LAST is per topic, shared by every writer on it, so another run's traffic or a
 # flooding publisher would push this run's samples out of a 20-deep reader while the node is busy (seen:
 # a lockstep run stalled on a tick its neighbour had published); 1,000 small messages stay bounded.
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
