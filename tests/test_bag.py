@@ -67,6 +67,33 @@ def test_lockstep_recording_holds_every_message(recorded_run):
     assert bi.profile == "ros2"
 
 
+@pytest.mark.ros
+def test_a_recorder_frozen_for_a_second_still_holds_every_message(ros_domain, tmp_path):
+    """The lockstep graph does not wait for the recorder: the writers' history must cover
+    a recorder that falls behind (SIGSTOP for 1 s here, a starved process in real life)."""
+    from tests.test_graph import wait_for_line
+
+    bag = tmp_path / "run.mcap"
+    proc = subprocess.Popen([EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", "20",
+                             "--record", str(bag), "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete", 90)
+        pid = int(subprocess.run(["pgrep", "-f", f"caterpillar_bringup.recorder {bag}"], capture_output=True,
+                                 text=True).stdout.split()[0])
+        time.sleep(0.3)
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(1.0)  # a few hundred ticks go by
+        os.kill(pid, signal.SIGCONT)
+        out, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    counts = {name: t.count for name, t in reader.info(bag).topics.items()}
+    assert counts == _reported(tmp_path), err  # every message every node published
+
+
 def test_rosbags_reads_every_message_with_the_published_values(recorded_run):
     from rosbags.highlevel import AnyReader
 
