@@ -138,9 +138,7 @@ def cmd_discovery_server(args: argparse.Namespace) -> int:
         if args.host == "0.0.0.0":
             raise launch.LaunchError("discovery-server --secure: give --host ADDRESS, the address the run's "
                                      "participants connect to")
-        files = tls.identity(args.secure, args.tls_name).write(tempfile.mkdtemp(prefix="caterpillar-secure-"),
-                                                                f"{args.host}:{args.port}")
-        env = tls.apply(env, files, server_process=True)
+        env = tls.apply(env, _secure_files(args, f"{args.host}:{args.port}"), server_process=True)
         cmd = launch.secure_discovery_server_command()
     else:
         cmd = launch.discovery_server_command(args.host, args.port)
@@ -245,14 +243,17 @@ def _join(args) -> None:
         if not server:
             raise launch.LaunchError("--secure needs --discovery-server HOST:PORT, the run's server "
                                      "(discovery.server in its run file)")
-        files = tls.identity(args.secure, args.tls_name).write(tempfile.mkdtemp(prefix="caterpillar-secure-"),
-                                                                server)
-        env = tls.apply(dict(os.environ), files)
-        os.environ.clear()
-        os.environ.update(env)
+        tls.use_here(_secure_files(args, server))
     elif server:
         os.environ.update({"ROS_DISCOVERY_SERVER": server, "ROS_SUPER_CLIENT": "TRUE",
                            "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
+
+
+def _secure_files(args, server: str):
+    """This host's checked identity (--secure DIR, --tls-name) as a secure run's files, in a temp folder."""
+    from .net import tls
+
+    return tls.identity(args.secure, args.tls_name).write(tempfile.mkdtemp(prefix="caterpillar-secure-"), server)
 
 
 def _add_secure_options(p: argparse.ArgumentParser, server: bool = True) -> None:

@@ -530,9 +530,7 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
             print(f"caterpillar launch: warning: {warning}", file=sys.stderr)
         env = tls.apply(env, files)
         server_env = tls.apply(env, files, server_process=True)
-        for k in tls.INSECURE_VARIABLES:
-            os.environ.pop(k, None)
-        os.environ.update(files.environment())
+        tls.use_here(files)
 
     has_plant, has_monitor = "plant" in kinds, "monitor" in kinds
     every = max(1, round(spec.record_dt / spec.control_dt))

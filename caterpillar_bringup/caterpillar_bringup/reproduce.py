@@ -115,15 +115,20 @@ def simulate_groups(groups: dict[str, list[config.ModelConfig]], record_dt: floa
     return out
 
 
-def run_models(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
-    """Models (i)-(iii), every seed, every reading in one batch: {reading: (trajectory, per model)}."""
-    groups = {rd: [_load(m, {**reading, "seed": s, "duration": plan.duration})
-                   for m in MODELS for s in range(plan.seeds)] for rd, reading in rds.items()}
+def _run_configs(plan: Plan, rds: dict[str, dict[str, Any]], names, duration: float, progress: bool):
+    """Configs `names`, every seed, every reading in one batch: {reading: (trajectory, per config)}."""
+    groups = {rd: [_load(n, {**reading, "seed": s, "duration": duration})
+                   for n in names for s in range(plan.seeds)] for rd, reading in rds.items()}
     out = {}
     for rd, traj in simulate_groups(groups, plan.record_dt, progress).items():
         runs = _summaries(traj)
-        out[rd] = traj, {m: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, m in enumerate(MODELS)}
+        out[rd] = traj, {n: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, n in enumerate(names)}
     return out
+
+
+def run_models(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
+    """Models (i)-(iii), every seed, every reading in one batch: {reading: (trajectory, per model)}."""
+    return _run_configs(plan, rds, MODELS, plan.duration, progress)
 
 
 def run_sweeps_and_scan(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
@@ -152,14 +157,7 @@ def run_sweeps_and_scan(plan: Plan, rds: dict[str, dict[str, Any]], progress: bo
 
 def run_robot(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
     """The robot, crawling and inching, every seed, every reading in one batch: {reading: (trajectory, per config)}."""
-    names = ("robot_crawling", "robot_inching")
-    groups = {rd: [_load(n, {**reading, "seed": s, "duration": plan.robot_duration})
-                   for n in names for s in range(plan.seeds)] for rd, reading in rds.items()}
-    out = {}
-    for rd, traj in simulate_groups(groups, plan.record_dt, progress).items():
-        runs = _summaries(traj)
-        out[rd] = traj, {n: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, n in enumerate(names)}
-    return out
+    return _run_configs(plan, rds, ("robot_crawling", "robot_inching"), plan.robot_duration, progress)
 
 
 # --------------------------------------------------------------------------- claims

@@ -281,6 +281,13 @@ def apply(env: dict[str, str], files: SecureFiles, server_process: bool = False)
     return out
 
 
+def use_here(files: SecureFiles) -> None:
+    """The secure mode for this process's own participants (before the first one exists)."""
+    for k in INSECURE_VARIABLES:
+        os.environ.pop(k, None)
+    os.environ.update(files.environment())
+
+
 def identity(directory: str | Path, name: str | None = None, now: _dt.datetime | None = None) -> Identity:
     """This host's identity in `directory`: NAME.crt/NAME.key for `name`, else this
     machine's host name if DIR has it, else the only pair in DIR. Checked before use."""
