@@ -9,10 +9,9 @@ numpy's per-call overhead. Per control tick, for every run and segment:
     theta_k <- theta_k + control_dt theta'_k  (mod 2 pi)    eq. 2.6, explicit Euler
     x, x'   <- `substeps` RK4 (or semi-implicit Euler) steps of eq. 2.1-2.5 with L held
 
-The chain is a path graph, so the forces are neighbour differences: per mass
-and per RK4 stage, l = x_{k+1} - x_k, F_k = (k/m)(l_k - L_k) + (c/m) l'_k,
-x''_i = F_i - F_{i-1} - (alpha_i/m) l~_i x'_i: 12 floating-point operations per
-mass and force evaluation, about 70 per mass and RK4 step with the stage updates.
+The chain is a path graph, so the forces are neighbour differences; its loops
+(about 70 floating-point operations per mass and RK4 step) are plant_sim.compiled's,
+the same code the plant node steps one run with.
 
 Layout: state arrays are (N, R), the run axis innermost, so each loop over runs
 is a contiguous loop that the compiler turns into SIMD instructions over runs.
@@ -41,112 +40,14 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
+# the chain's loops (eq. 2.1-2.5) are the plant's own, compiled once for both
+from plant_sim.compiled import INTEGRATOR, _acceleration, _mean_adjacent, _rk4, _segment_shear, _semi_implicit_euler  # noqa: F401
+
 TWO_PI = 2.0 * math.pi
 WAVEFORM = {"cosine": 0, "robot": 1}
 SHEAR_SOURCE = {"rear": 0, "front": 1, "mean": 2}
-INTEGRATOR = {"rk4": 0, "semi_implicit_euler": 1}
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-
-
-@_jit
-def _acceleration(x, v, L, km, cm, g, l, F, a):
-    """a = x'' of eq. 2.1 for state (x, v) of shape (N, R); l, F are (N-1, R) scratch."""
-    N, R = x.shape
-    for k in range(N - 1):
-        x0, x1, v0, v1, Lk, lk, Fk = x[k], x[k + 1], v[k], v[k + 1], L[k], l[k], F[k]
-        for r in range(R):
-            d = x1[r] - x0[r]
-            lk[r] = d
-            Fk[r] = km[r] * (d - Lk[r]) + cm[r] * (v1[r] - v0[r])
-    a0, F0, l0, v0, g0 = a[0], F[0], l[0], v[0], g[0]
-    for r in range(R):
-        a0[r] = F0[r] - g0[r] * l0[r] * v0[r]
-    for i in range(1, N - 1):
-        ai, Fi, Fp, li, lp, vi, gi = a[i], F[i], F[i - 1], l[i], l[i - 1], v[i], g[i]
-        for r in range(R):
-            ai[r] = (Fi[r] - Fp[r]) - gi[r] * (0.5 * (lp[r] + li[r])) * vi[r]
-    an, Fn, ln, vn, gn = a[N - 1], F[N - 2], l[N - 2], v[N - 1], g[N - 1]
-    for r in range(R):
-        an[r] = -Fn[r] - gn[r] * ln[r] * vn[r]
-
-
-@_jit
-def _rk4(x, v, L, km, cm, g, h, steps, xs, vs, sx, sv, l, F, a):
-    """`steps` classical RK4 steps, in place on x, v (same sums, in the same order, as chain.advance)."""
-    N, R = x.shape
-    hh, h6 = 0.5 * h, h / 6.0
-    for _ in range(steps):
-        _acceleration(x, v, L, km, cm, g, l, F, a)  # a1 at (x, v)
-        for i in range(N):
-            xi, vi, ai, xsi, vsi, sxi, svi = x[i], v[i], a[i], xs[i], vs[i], sx[i], sv[i]
-            for r in range(R):
-                xsi[r] = xi[r] + hh * vi[r]  # x2
-                vsi[r] = vi[r] + hh * ai[r]  # v2
-                sxi[r] = vi[r]
-                svi[r] = ai[r]
-        _acceleration(xs, vs, L, km, cm, g, l, F, a)  # a2
-        for i in range(N):
-            xi, vi, ai, xsi, vsi, sxi, svi = x[i], v[i], a[i], xs[i], vs[i], sx[i], sv[i]
-            for r in range(R):
-                w = vsi[r]
-                sxi[r] = sxi[r] + 2.0 * w
-                svi[r] = svi[r] + 2.0 * ai[r]
-                xsi[r] = xi[r] + hh * w  # x3
-                vsi[r] = vi[r] + hh * ai[r]  # v3
-        _acceleration(xs, vs, L, km, cm, g, l, F, a)  # a3
-        for i in range(N):
-            xi, vi, ai, xsi, vsi, sxi, svi = x[i], v[i], a[i], xs[i], vs[i], sx[i], sv[i]
-            for r in range(R):
-                w = vsi[r]
-                sxi[r] = sxi[r] + 2.0 * w
-                svi[r] = svi[r] + 2.0 * ai[r]
-                xsi[r] = xi[r] + h * w  # x4
-                vsi[r] = vi[r] + h * ai[r]  # v4
-        _acceleration(xs, vs, L, km, cm, g, l, F, a)  # a4
-        for i in range(N):
-            xi, vi, ai, vsi, sxi, svi = x[i], v[i], a[i], vs[i], sx[i], sv[i]
-            for r in range(R):
-                xi[r] = xi[r] + h6 * (sxi[r] + vsi[r])
-                vi[r] = vi[r] + h6 * (svi[r] + ai[r])
-
-
-@_jit
-def _semi_implicit_euler(x, v, L, km, cm, g, h, steps, l, F, a):
-    N, R = x.shape
-    for _ in range(steps):
-        _acceleration(x, v, L, km, cm, g, l, F, a)
-        for i in range(N):
-            xi, vi, ai = x[i], v[i], a[i]
-            for r in range(R):
-                vi[r] = vi[r] + h * ai[r]
-                xi[r] = xi[r] + h * vi[r]
-
-
-@_jit
-def _segment_shear(x, v, alpha, source, out):
-    """The shear each segment senses (chain.segment_shear of chain.shear), shape (N-1, R)."""
-    N, R = x.shape
-    for k in range(N - 1):
-        o = out[k]
-        for r in range(R):
-            rear = alpha[k, r] * _mean_adjacent(x, k, r) * v[k, r]
-            if source == 0:
-                o[r] = rear
-            else:
-                front = alpha[k + 1, r] * _mean_adjacent(x, k + 1, r) * v[k + 1, r]
-                o[r] = front if source == 1 else 0.5 * (rear + front)
-
-
-@_jit
-def _mean_adjacent(x, i, r):
-    """l~_i of eq. 2.5 for run r."""
-    N = x.shape[0]
-    if i == 0:
-        return x[1, r] - x[0, r]
-    if i == N - 1:
-        return x[N - 1, r] - x[N - 2, r]
-    return 0.5 * ((x[i, r] - x[i - 1, r]) + (x[i + 1, r] - x[i, r]))
 
 
 @_jit

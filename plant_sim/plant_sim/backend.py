@@ -10,9 +10,9 @@ which one it is:
     backend.hardware_id      what it drives (for /diagnostics)
     backend.link_stats()     counters of the link to the hardware ({} for a simulation)
 
-`SimulatedChain` is the chain of eq. 2.1-2.5 (plant_sim.chain). A serial
-bridge to the robot's motor driver implements the same protocol.
-Pure numpy, no ROS.
+`SimulatedChain` is the chain of eq. 2.1-2.5 (plant_sim.chain), stepped by the
+compiled loops of plant_sim.compiled. A serial bridge to the robot's motor driver
+implements the same protocol. Numerics only (numpy, numba), no ROS.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from . import chain
+from . import chain, compiled
 from .errors import ParameterError
 
 
@@ -64,7 +64,7 @@ class SimulatedChain:
         self.params = params
         self.shear_source = shear_source
         self.n_masses = params.n_masses
-        self.kernel = chain.ChainKernel.from_params(params)
+        self.kernel = compiled.OneChain(params.n_masses, params.m, params.k, params.c, params.dt, params.integrator)
         self.substeps_per_second = 1.0 / params.dt
         self.alpha = np.asarray(params.alpha, dtype=float)[None, :]
         self.state: chain.ChainState | None = None
@@ -81,7 +81,9 @@ class SimulatedChain:
         steps = dt * self.substeps_per_second
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             raise ParameterError("control_dt", dt, f"must be a whole multiple of the physics step {self.params.dt}")
-        self.state = self.kernel.advance(self._state(), self.L, self.alpha, round(steps))
+        st = self._state()
+        x, v = self.kernel.advance(st.x, st.v, self.L, self.alpha, round(steps))
+        self.state = chain.ChainState(x=x, v=v, t=st.t + round(steps) * self.params.dt)
 
     def read(self) -> BodyReading:
         st = self._state()

@@ -52,7 +52,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from caterpillar_msgs.msg import BodyState, SegmentPhase, SegmentShear
 from caterpillar_msgs.srv import SetGrip
 
-from segment_controller import inputs  # what a node accepts of the exchange messages (pure, shared)
+from segment_controller import inputs, wire  # what a node accepts of the exchange messages, and their bytes (pure, shared)
 
 from . import chain
 from .backend import BodyReading, SimulatedChain
@@ -160,8 +160,10 @@ class PlantNode(Node):
 
         self.shear_pubs = [self.create_publisher(SegmentShear, f"segment_{k}/shear", EXCHANGE_QOS)
                            for k in range(self.K)]
+        # the exchange messages as CDR bytes (segment_controller/wire.py: what rclpy's message objects cost, 1/5)
+        self.shear_encoders = [wire.shear_encoder(k, self.run_id) for k in range(self.K)]
         self.phase_subs = [self.create_subscription(SegmentPhase, f"segment_{k}/phase",
-                                                    lambda m, k=k: self._on_phase(m, k), INPUT_QOS)
+                                                    lambda b, k=k: self._on_phase_bytes(b, k), INPUT_QOS, raw=True)
                            for k in range(self.K)]
         self.state_pub = self.create_publisher(BodyState, "body/state", STATE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "body/markers", MARKER_QOS)
@@ -276,7 +278,17 @@ class PlantNode(Node):
                                           "messages are dropped by run id, conflicting ones end a lockstep run")
 
     # ------------------------------------------------------------------ inputs
-    def _on_phase(self, msg: SegmentPhase, k: int) -> None:
+    def _on_phase_bytes(self, data: bytes, k: int) -> None:
+        msg = wire.decode_phase(data)
+        if msg is None:
+            topic = self.phase_subs[k].topic_name
+            self.drops.add("malformed", topic)
+            self.get_logger().warning(f"dropped a phase on {topic}: not a well-formed CDR sample "
+                                      f"({self.drops.total} dropped so far)", throttle_duration_sec=1.0)
+            return
+        self._on_phase(msg, k)
+
+    def _on_phase(self, msg: wire.Phase, k: int) -> None:
         why = inputs.check_phase(msg, self.run_id, k, self.max_length)
         if why is None and self.mode == "lockstep":
             why = self.buffer.put(msg.tick, k, (msg.theta, msg.resting_length))
@@ -454,11 +466,9 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ outputs
     def _publish_shear(self, reading: BodyReading, tick: int, t: float) -> None:
         st = stamp(t) if self.mode == "lockstep" else self.get_clock().now().to_msg()
-        for k, pub in enumerate(self.shear_pubs):
-            msg = SegmentShear(segment=k, tick=tick, shear=float(reading.segment_shear[k]), run_id=self.run_id)
-            msg.header.stamp = st
-            msg.header.frame_id = "body"
-            pub.publish(msg)
+        sec, nanosec = st.sec, st.nanosec
+        for pub, enc, shear in zip(self.shear_pubs, self.shear_encoders, reading.segment_shear.tolist()):
+            pub.publish(enc.encode(sec, nanosec, tick, shear))  # SegmentShear, frame "body", as CDR bytes
             self.published[pub.topic_name] += 1
         if self.clock_pub is not None and tick % self.clock_every == 0:
             self.clock_pub.publish(ClockMsg(clock=st))

@@ -8,7 +8,8 @@ Used by the segment node and the plant node alike; no rclpy, messages are read b
     TickBuffer                  the lockstep inputs by tick: it holds only ticks from the node's
                                 current one to `window` ahead, refuses the past, the far future
                                 and a second value for a tick it has (repeat; conflict when the
-                                value differs: the sign of a second publisher mixing in)
+                                value differs: the sign of a second publisher mixing in);
+                                malformed: bytes that are not the message (wire.py)
     Drops                       the counts by reason, bounded whatever arrives (at most
                                 MAX_RUN_IDS foreign run ids are told apart)
     PublisherWatch              topics that belong to one node, and who publishes on them
@@ -24,7 +25,8 @@ TWO_PI = 2.0 * math.pi
 SHEAR_MAX = 1e6  # g cm s^-2; sensed shear is of order 1 (the robot's sensors read at most about 5)
 WINDOW = 64  # ticks ahead a lockstep input may be: neighbours are at most one or two ahead
 MAX_RUN_IDS = 16
-REASONS = ("foreign", "frame_id", "segment", "non_finite", "out_of_range", "past", "future", "repeat", "conflict")
+REASONS = ("foreign", "frame_id", "segment", "non_finite", "out_of_range", "past", "future", "repeat", "conflict",
+           "malformed")
 
 
 def check_common(msg, run_id: str, segment: int) -> str | None:

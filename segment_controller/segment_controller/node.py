@@ -40,7 +40,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from caterpillar_msgs.msg import SegmentPhase, SegmentShear
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from . import inputs, oscillator as osc
+from . import inputs, oscillator as osc, wire
 from .errors import ParameterError
 
 # Reliable, and transient-local so a node that starts (or restarts) late still
@@ -127,13 +127,16 @@ class SegmentNode(Node):
 
         self.pub = self.create_publisher(SegmentPhase, "phase", EXCHANGE_QOS)
         self.sources = {"shear": self.k, "rear": self.k - 1, "front": self.k + 1}  # whose message each input is
-        self.subs = {"shear": self.create_subscription(SegmentShear, "shear", self._on_shear, INPUT_QOS)}
+        self.encoder = wire.phase_encoder(self.k, self.run_id)
+        # the inputs come as CDR bytes, read by wire.py (a fraction of what rclpy's message objects cost)
+        self.subs = {"shear": self.create_subscription(SegmentShear, "shear", self._on_shear_bytes, INPUT_QOS,
+                                                       raw=True)}
         if self.has_rear:
             self.subs["rear"] = self.create_subscription(
-                SegmentPhase, "rear/phase", lambda m: self._on_phase(m, "rear"), INPUT_QOS)
+                SegmentPhase, "rear/phase", lambda b: self._on_phase_bytes(b, "rear"), INPUT_QOS, raw=True)
         if self.has_front:
             self.subs["front"] = self.create_subscription(
-                SegmentPhase, "front/phase", lambda m: self._on_phase(m, "front"), INPUT_QOS)
+                SegmentPhase, "front/phase", lambda b: self._on_phase_bytes(b, "front"), INPUT_QOS, raw=True)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.last_progress = self.last_shear = time.monotonic()
@@ -188,7 +191,25 @@ class SegmentNode(Node):
             raise MixedInputs(f"{self.get_fully_qualified_name()}: {self.watch.describe(topic)} sent "
                               f"different values for tick {msg.tick}: refusing to integrate a mix")
 
-    def _on_shear(self, msg: SegmentShear) -> None:
+    def _malformed(self, side: str) -> None:
+        topic = self.subs[side].topic_name
+        self.drops.add("malformed", topic)
+        self.get_logger().warning(f"dropped a message on {topic}: not a well-formed CDR sample "
+                                  f"({self.drops.total} dropped so far)", throttle_duration_sec=1.0)
+
+    def _on_shear_bytes(self, data: bytes) -> None:
+        msg = wire.decode_shear(data)
+        if msg is None:
+            return self._malformed("shear")
+        self._on_shear(msg)
+
+    def _on_phase_bytes(self, data: bytes, side: str) -> None:
+        msg = wire.decode_phase(data)
+        if msg is None:
+            return self._malformed(side)
+        self._on_phase(msg, side)
+
+    def _on_shear(self, msg: wire.Shear) -> None:
         why = inputs.check_shear(msg, self.run_id, self.sources["shear"])
         if why:
             return self._refuse(why, "shear", msg)
@@ -203,7 +224,7 @@ class SegmentNode(Node):
                 return self._refuse(why, "shear", msg, f" (this node is at tick {self.tick})")
             self._advance()
 
-    def _on_phase(self, msg: SegmentPhase, side: str) -> None:
+    def _on_phase(self, msg: wire.Phase, side: str) -> None:
         why = inputs.check_phase(msg, self.run_id, self.sources[side])
         if why:
             return self._refuse(why, side, msg)
@@ -299,20 +320,13 @@ class SegmentNode(Node):
         return f"; it heard (and dropped) messages of run {runs}, this node is of run {self.run_id!r} (an old or another run file?)"
 
     def _publish(self) -> None:
-        msg = SegmentPhase()
+        """This tick's SegmentPhase (frame "body", stamped with the tick's time), as CDR bytes."""
         if self.mode == "lockstep":
-            t = self.tick * self.dt
-            msg.header.stamp.sec = int(t)
-            msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
+            sec, nanosec = wire.stamp_of(self.tick * self.dt)
         else:
-            msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = "body"
-        msg.segment = self.k
-        msg.tick = self.tick
-        msg.theta = self.theta
-        msg.resting_length = float(osc.resting_length(self.theta, self.params))
-        msg.run_id = self.run_id
-        self.pub.publish(msg)
+            sec, nanosec = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
+        length = float(osc.resting_length(self.theta, self.params))
+        self.pub.publish(self.encoder.encode(sec, nanosec, self.tick, self.theta, length))
         self.published += 1
 
 

@@ -1,0 +1,144 @@
+"""The exchange messages (SegmentPhase, SegmentShear) to and from their CDR bytes, pure Python.
+
+A lockstep tick moves about four messages per segment, and rclpy's generated
+classes are the dearest part of each delivery here: turning a received sample
+into a message object costs 21-26 us (its field setters run in Python), building
+and converting one to publish about 15 us. The nodes therefore take these two
+types as raw bytes (`raw=True` subscriptions) and publish bytes, read and written
+by this module with `struct` at 1-2 us. Nothing else changes: the bytes on the
+wire are the ones rclpy would write (the tests hold the two to each other on
+random values), so recorders, tools and other nodes see the same messages.
+
+The layout is plain CDR (XCDR1, which rmw_fastrtps writes), offsets counted
+after the 4-byte encapsulation header, each primitive aligned to its size:
+
+    int32 stamp.sec, uint32 stamp.nanosec, string frame_id (uint32 length with
+    the NUL, the bytes, NUL), uint32 segment, uint64 tick, float64 value(s),
+    string run_id
+
+SegmentPhase has two float64 (theta, resting_length), SegmentShear one (shear).
+Both byte orders are read (the encapsulation says which); a sample that is not
+plain CDR of this shape (truncated, a length past the end, a string that is not
+UTF-8) decodes to None, which the nodes count as a malformed input and drop.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+CDR_BE, CDR_LE = b"\x00\x00", b"\x00\x01"
+_HEAD = {CDR_LE: struct.Struct("<iII"), CDR_BE: struct.Struct(">iII")}  # sec, nanosec, len(frame_id)
+_U32 = {CDR_LE: struct.Struct("<I"), CDR_BE: struct.Struct(">I")}
+_BODY = {  # segment, (pad to 8), tick, value(s), len(run_id); the pad is computed per message
+    (CDR_LE, 1): struct.Struct("<IQdI"), (CDR_BE, 1): struct.Struct(">IQdI"),
+    (CDR_LE, 2): struct.Struct("<IQddI"), (CDR_BE, 2): struct.Struct(">IQddI"),
+}
+
+
+class Header(NamedTuple):
+    frame_id: str
+    sec: int
+    nanosec: int
+
+
+class Phase(NamedTuple):
+    """A decoded SegmentPhase (read by attribute, as inputs.check_phase reads a message)."""
+
+    header: Header
+    segment: int
+    tick: int
+    theta: float
+    resting_length: float
+    run_id: str
+
+
+class Shear(NamedTuple):
+    header: Header
+    segment: int
+    tick: int
+    shear: float
+    run_id: str
+
+
+def _decode(data: bytes, n_values: int):
+    """(header, segment, tick, values, run_id), or None if `data` is not this message in plain CDR."""
+    try:
+        enc = bytes(data[:2])
+        head = _HEAD.get(enc)
+        if head is None:
+            return None
+        sec, nanosec, n = head.unpack_from(data, 4)
+        if n < 1 or 16 + n > len(data) or data[16 + n - 1] != 0:
+            return None
+        frame_id = bytes(data[16:16 + n - 1]).decode()
+        o = 12 + n  # offset after the frame id, counted from the end of the encapsulation header
+        o += -o % 4  # segment: uint32
+        pad = -(o + 4) % 8  # tick: uint64, aligned to 8
+        if pad:  # the layouts with the pad inside are rare (frame ids of some lengths): read field by field
+            u32 = _U32[enc]
+            (segment,) = u32.unpack_from(data, 4 + o)
+            rest = struct.unpack_from(("<" if enc == CDR_LE else ">") + "Q" + "d" * n_values + "I", data,
+                                      4 + o + 4 + pad)
+            tick, values, m = rest[0], rest[1:-1], rest[-1]
+            end = 4 + o + 4 + pad + 8 + 8 * n_values + 4
+        else:
+            fields = _BODY[(enc, n_values)].unpack_from(data, 4 + o)
+            segment, tick, values, m = fields[0], fields[1], fields[2:-1], fields[-1]
+            end = 4 + o + _BODY[(enc, n_values)].size
+        if m < 1 or end + m > len(data) or data[end + m - 1] != 0:
+            return None
+        run_id = bytes(data[end:end + m - 1]).decode()
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return Header(frame_id, sec, nanosec), segment, tick, values, run_id
+
+
+def decode_phase(data: bytes) -> Phase | None:
+    got = _decode(data, 2)
+    if got is None:
+        return None
+    header, segment, tick, (theta, length), run_id = got
+    return Phase(header, segment, tick, theta, length, run_id)
+
+
+def decode_shear(data: bytes) -> Shear | None:
+    got = _decode(data, 1)
+    if got is None:
+        return None
+    header, segment, tick, (shear,), run_id = got
+    return Shear(header, segment, tick, shear, run_id)
+
+
+class Encoder:
+    """The CDR bytes of one node's messages of one type: what does not change (frame id, segment,
+    run id) is laid out once, and each call packs the stamp, the tick and the value(s)."""
+
+    def __init__(self, n_values: int, frame_id: str, segment: int, run_id: str) -> None:
+        fid, rid = frame_id.encode() + b"\0", run_id.encode() + b"\0"
+        o = 12 + len(fid)
+        pre = -o % 4
+        o += pre + 4
+        pad = -o % 8
+        self._values = struct.Struct("<Q" + "d" * n_values)
+        self._head = struct.pack("<I", len(fid)) + fid + b"\0" * pre + struct.pack("<I", segment) + b"\0" * pad
+        self._tail = struct.pack("<I", len(rid)) + rid
+        self._stamp = struct.Struct("<iI")
+
+    def encode(self, sec: int, nanosec: int, tick: int, *values: float) -> bytes:
+        return b"".join((CDR_LE, b"\0\0", self._stamp.pack(sec, nanosec), self._head,
+                         self._values.pack(tick, *values), self._tail))
+
+
+def phase_encoder(segment: int, run_id: str, frame_id: str = "body") -> Encoder:
+    return Encoder(2, frame_id, segment, run_id)
+
+
+def shear_encoder(segment: int, run_id: str, frame_id: str = "body") -> Encoder:
+    return Encoder(1, frame_id, segment, run_id)
+
+
+def stamp_of(t: float) -> tuple[int, int]:
+    """(sec, nanosec) of simulated time t >= 0, rounded to the nanosecond: how a lockstep tick is stamped."""
+    ns = int(round(t * 1e9))
+    return ns // 1_000_000_000, ns % 1_000_000_000

@@ -1,0 +1,115 @@
+"""segment_controller.wire against rclpy's own serialization, on random values.
+
+The nodes read and write the exchange messages as bytes with wire.py; these tests
+hold it to `rclpy.serialization` both ways (what rclpy writes, wire reads; what wire
+writes, rclpy reads as the same message), and hold that anything that is not such a
+sample decodes to None instead of raising.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from caterpillar_msgs.msg import SegmentPhase, SegmentShear
+from rclpy.serialization import deserialize_message, serialize_message
+from segment_controller import wire
+
+RNG = random.Random(20261215)
+
+
+def text(rng: random.Random) -> str:
+    return "".join(rng.choice("ab\u00e9\u4e2dz0_ ") for _ in range(rng.randrange(0, 14)))  # every pad length
+
+
+def values(rng: random.Random):
+    return dict(frame_id=text(rng), run_id=text(rng), segment=rng.randrange(2**32), tick=rng.randrange(2**64),
+                sec=rng.randrange(-2**31, 2**31), nanosec=rng.randrange(2**32))
+
+
+def real(rng: random.Random) -> float:
+    return rng.choice([rng.uniform(-1e3, 1e3), rng.random(), math.inf, -math.inf, -0.0, 5e-324, 1e300])
+
+
+def make(cls, v, **fields):
+    msg = cls(segment=v["segment"], tick=v["tick"], run_id=v["run_id"], **fields)
+    msg.header.frame_id = v["frame_id"]
+    msg.header.stamp.sec, msg.header.stamp.nanosec = v["sec"], v["nanosec"]
+    return msg
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_phase_bytes_are_rclpys_both_ways(seed):
+    rng = random.Random(seed)
+    for _ in range(500):
+        v = values(rng)
+        theta, length = real(rng), real(rng)
+        msg = make(SegmentPhase, v, theta=theta, resting_length=length)
+        got = wire.decode_phase(serialize_message(msg))
+        assert got == (wire.Header(v["frame_id"], v["sec"], v["nanosec"]), v["segment"], v["tick"], theta, length,
+                       v["run_id"])
+        ours = wire.Encoder(2, v["frame_id"], v["segment"], v["run_id"]).encode(v["sec"], v["nanosec"], v["tick"],
+                                                                                 theta, length)
+        assert deserialize_message(ours, SegmentPhase) == msg
+        assert len(ours) == len(serialize_message(msg))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_shear_bytes_are_rclpys_both_ways(seed):
+    rng = random.Random(100 + seed)
+    for _ in range(500):
+        v = values(rng)
+        shear = real(rng)
+        msg = make(SegmentShear, v, shear=shear)
+        got = wire.decode_shear(serialize_message(msg))
+        assert got == (wire.Header(v["frame_id"], v["sec"], v["nanosec"]), v["segment"], v["tick"], shear, v["run_id"])
+        ours = wire.Encoder(1, v["frame_id"], v["segment"], v["run_id"]).encode(v["sec"], v["nanosec"], v["tick"], shear)
+        assert deserialize_message(ours, SegmentShear) == msg
+
+
+def test_a_nan_survives_the_trip_so_the_checks_can_refuse_it():
+    raw = wire.shear_encoder(2, "run").encode(0, 0, 7, math.nan)
+    assert math.isnan(wire.decode_shear(raw).shear)
+    assert math.isnan(deserialize_message(raw, SegmentShear).shear)
+
+
+def test_big_endian_cdr_is_read_too():
+    """Another DDS may write big-endian CDR: the same fields come out."""
+    import struct
+
+    fid, rid = b"body\0", b"r1\0"
+    body = struct.pack(">iII", 3, 500, len(fid)) + fid + b"\0" * 3 + struct.pack(">IQddI", 4, 99, 1.25, 0.5, len(rid)) + rid
+    got = wire.decode_phase(b"\x00\x00\x00\x00" + body)
+    assert got == (wire.Header("body", 3, 500), 4, 99, 1.25, 0.5, "r1")
+
+
+def test_whatever_is_not_a_sample_decodes_to_none():
+    raw = wire.phase_encoder(1, "run-a").encode(1, 2, 3, 0.5, 0.4)
+    for cut in range(len(raw)):  # every truncation
+        assert wire.decode_phase(raw[:cut]) is None, cut
+    assert wire.decode_phase(b"\x00\x07" + raw[2:]) is None  # an encapsulation it does not know (XCDR2)
+    bad_utf8 = bytearray(raw)
+    bad_utf8[-2] = 0xFF  # inside run_id
+    assert wire.decode_phase(bytes(bad_utf8)) is None
+    no_nul = bytearray(raw)
+    no_nul[-1] = ord("x")
+    assert wire.decode_phase(bytes(no_nul)) is None
+    huge = bytearray(raw)
+    huge[12:16] = (2**31).to_bytes(4, "little")  # frame_id length past the end
+    assert wire.decode_phase(bytes(huge)) is None
+    rng = RNG
+    for _ in range(2000):  # random bytes never raise
+        blob = bytes(rng.randrange(256) for _ in range(rng.randrange(0, 80)))
+        wire.decode_phase(b"\x00\x01\x00\x00" + blob)
+        wire.decode_shear(b"\x00\x01\x00\x00" + blob)
+
+
+def test_stamp_of_rounds_to_the_nanosecond_and_carries_into_seconds():
+    assert wire.stamp_of(0.0) == (0, 0)
+    assert wire.stamp_of(1.25) == (1, 250_000_000)
+    assert wire.stamp_of(2.9999999999) == (3, 0)  # not (2, 0): the rounding carries
+    n = 12345
+    sec, ns = wire.stamp_of(n * 0.01)
+    assert abs(sec + ns * 1e-9 - n * 0.01) < 1e-9
