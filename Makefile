@@ -88,11 +88,12 @@ $(STAMP_MSGS): $(STAMP_REQ) $(MSGS_SRC)
 # no deps: requirements.txt is the one list of dependencies). Editable wheels carry no
 # data_files, so install_data_files.py copies them (ament index markers, package.xml,
 # configs) into .venv/share, as colcon would.
-$(STAMP_EDIT): $(STAMP_REQ) $(PY_PKG_FILES) scripts/install_data_files.py
+$(STAMP_EDIT): $(STAMP_REQ) $(PY_PKG_FILES) scripts/install_data_files.py plant_sim/plant_sim/compiled.py
 	@missing="$(filter-out $(PY_PKGS_HERE),$(PY_PKGS))"; \
 	 if [ -n "$$missing" ]; then echo "warning: no setup.py yet in: $$missing"; fi
 	$(if $(PY_PKGS_HERE),$(VPY) -m pip install --quiet --no-deps --no-build-isolation --config-settings editable_mode=compat $(addprefix -e ./,$(PY_PKGS_HERE)) 2>&1 | { grep -v "$(PIP_NOISE)" || true; })
 	$(if $(PY_PKGS_HERE),$(VPY) scripts/install_data_files.py $(PY_PKGS_HERE))
+	$(ENV) $(VPY) -m plant_sim.compiled  # compiles the plant's chain loops once (numba caches them)
 	touch $@
 
 # As rosdep would: install what is missing as root with apt-get, and say so; otherwise say

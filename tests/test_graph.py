@@ -107,8 +107,9 @@ def _kill_segment_when_running(log_dir: Path, index: int, after_ticks_s: float =
 
 
 def test_a_dead_segment_fails_the_run_naming_it(ros_domain, tmp_path):
-    proc = start_launch("--config", "model_ii", "--segments", "6", "--duration", "60", domain=ros_domain,
-                        log_dir=tmp_path)
+    # the literal layout, one process per segment: killing one kills one segment node
+    proc = start_launch("--config", "model_ii", "--segments", "6", "--duration", "60", "--nodes-per-process", "1",
+                        domain=ros_domain, log_dir=tmp_path)
     killer = _kill_segment_when_running(tmp_path, 2)
     _, err = proc.communicate(timeout=120)
     killer.join()

@@ -113,3 +113,27 @@ def test_stamp_of_rounds_to_the_nanosecond_and_carries_into_seconds():
     n = 12345
     sec, ns = wire.stamp_of(n * 0.01)
     assert abs(sec + ns * 1e-9 - n * 0.01) < 1e-9
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 12, 49])
+def test_a_body_states_head_is_read_past_its_arrays(n):
+    from caterpillar_msgs.msg import BodyState
+
+    rng = random.Random(n)
+    for _ in range(50):
+        v = values(rng)
+        arrays = {f: [real(rng) for _ in range(rng.choice([0, n, n - 1]))]
+                  for f in ("position", "velocity", "alpha", "friction_coefficient", "friction_force", "length",
+                            "resting_length", "phase")}
+        msg = BodyState(tick=v["tick"], run_id=v["run_id"], **arrays)
+        msg.header.frame_id = v["frame_id"]
+        raw = serialize_message(msg)
+        assert wire.decode_body_state_head(raw) == (v["tick"], len(arrays["position"]), len(arrays["phase"]),
+                                                   v["run_id"])
+        for cut in range(0, len(raw), 5):  # a cut is a sample iff rclpy reads it too (it pads the end)
+            try:
+                deserialize_message(raw[:cut], BodyState)
+                whole = True
+            except Exception:
+                whole = False
+            assert (wire.decode_body_state_head(raw[:cut]) is not None) == whole, cut

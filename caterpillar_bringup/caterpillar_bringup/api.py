@@ -80,7 +80,7 @@ class Run:
                  duration: float | None = None, seed: int | None = None, set: Mapping[str, Any] | None = None,
                  segment_params: Mapping[int, Mapping[str, Any]] | None = None, realtime: bool = False,
                  domain: int | None = None, record: str | Path | None = None, remaps: Sequence[str] = (),
-                 respawn: bool = False, nodes_per_process: int = 1, input_timeout: float = 10.0,
+                 respawn: bool = False, nodes_per_process: int | None = None, input_timeout: float = 10.0,
                  startup_timeout: float = 60.0, discovery_timeout: float | None = None, subnet: bool = False,
                  discovery_server: str = "", hardware: str | None = None, calibration: str | None = None,
                  reconnect: float = 0.0, executor: str = "events", parts: Sequence[str | Part] | None = None,

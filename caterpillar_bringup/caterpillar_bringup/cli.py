@@ -502,12 +502,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(p)
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("launch", help="run the node graph: the plant and one process per segment")
+    p = sub.add_parser("launch", help="run the node graph: the plant and one node per segment")
     _add_run_options(p)
     p.add_argument("--realtime", action="store_true", help="wall-clock timers instead of lockstep")
     p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (0-232); default: a free one is picked")
     p.add_argument("--respawn", action="store_true", help="restart a segment node that dies; the run goes on")
-    p.add_argument("--nodes-per-process", type=int, default=1, metavar="K", help="host K segment nodes per process")
+    p.add_argument("--nodes-per-process", type=int, metavar="K",
+                   help="host K segment nodes per process (1: one process per segment, the literal layout); "
+                        "default: one process per segment across hosts or with --respawn, else the segments "
+                        "share (cores - 1) processes")
     p.add_argument("--input-timeout", type=float, default=10.0, help="seconds a lockstep node waits for an input")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="seconds the graph may take to discover itself and make its first ticks")

@@ -203,7 +203,7 @@ class Monitor:
     follow_state: bool = True
     samples: dict[int, Any] = field(default_factory=dict)
     last_tick: int = -1
-    last: Any = None
+    _last: Any = None  # the newest body state: its CDR bytes until somebody reads it (`last`)
     diagnostics: dict[str, float] | None = None  # the plant's realtime statistics
     plant_state: str = ""  # waiting | running | complete, from the plant's status
     plant_heard: float | None = None  # monotonic time of its last status
@@ -230,7 +230,8 @@ class Monitor:
         rclpy.init(args=[], context=self._ctx, domain_id=self.domain, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(self.name, namespace=NAMESPACE, context=self._ctx)
         if self.follow_state:
-            self.node.create_subscription(BodyState, "body/state", self._on_state, STATE_QOS)
+            # as bytes: a full BodyState costs about 50 us to read, and only one in `every` is kept
+            self.node.create_subscription(BodyState, "body/state", self._on_state_bytes, STATE_QOS, raw=True)
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
@@ -250,19 +251,36 @@ class Monitor:
                     return
                 raise
 
-    def _on_state(self, msg) -> None:
-        if msg.run_id != self.run_id or (self.n_masses and (len(msg.position) != self.n_masses
-                                                            or len(msg.phase) != self.n_masses - 1)):
+    @property
+    def last(self):
+        """The newest body state of this run (a BodyState), or None."""
+        if isinstance(self._last, bytes):
+            from caterpillar_msgs.msg import BodyState
+            from rclpy.serialization import deserialize_message
+
+            self._last = deserialize_message(self._last, BodyState)
+        return self._last
+
+    def _on_state_bytes(self, data: bytes) -> None:
+        from segment_controller.wire import decode_body_state_head
+
+        head = decode_body_state_head(data)
+        if head is None or head.run_id != self.run_id or (self.n_masses and (head.n_position != self.n_masses
+                                                                             or head.n_phase != self.n_masses - 1)):
             self.foreign += 1
             return
         now = time.monotonic()
         if self.first_wall is None:
             self.first_wall = now
         self.last_wall = now
-        if msg.tick % self.every == 0:
-            self.samples[msg.tick] = (np.array(msg.position), np.array(msg.phase))
-        if msg.tick > self.last_tick:
-            self.last_tick, self.last = msg.tick, msg
+        if head.tick % self.every == 0:
+            from caterpillar_msgs.msg import BodyState
+            from rclpy.serialization import deserialize_message
+
+            msg = deserialize_message(data, BodyState)
+            self.samples[head.tick] = (np.array(msg.position), np.array(msg.phase))
+        if head.tick > self.last_tick:
+            self.last_tick, self._last = head.tick, data
 
     def _on_diagnostics(self, msg) -> None:
         """This run's statuses (their run_id value): the plant's loop, and any node's refused inputs."""
@@ -346,8 +364,26 @@ def _free_domain(tries: int = 6) -> int:
     return chosen
 
 
+def default_nodes_per_process(n_segments: int, cores: int | None = None, literal: bool = False) -> int:
+    """The default layout: every segment node in a process of its own when the run spans hosts
+    (`literal`: a board per segment) or respawns segments (a respawn restarts one segment's
+    process); else the segment nodes share one process per core but one (that one is the
+    plant's), never more processes than segments.
+
+    Measured here (2 cores, Model ii, lockstep, bench/graph.py): at N = 12, one process per
+    segment ran 221 ticks/s, 2 processes of 6 nodes 341 and one of 11 412; at N = 48, 47 to
+    12 nodes per process all ran 100-105 ticks/s. Every process is one more DDS participant
+    (discovery grows with their square) and one more wake-up per message, and two cores
+    cannot run more than two at once."""
+    if literal:
+        return 1
+    cores = cores or len(os.sched_getaffinity(0))
+    processes = max(1, min(n_segments, cores - 1))
+    return -(-n_segments // processes)
+
+
 def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, respawn: bool = False,
-             nodes_per_process: int = 1, input_timeout: float = 10.0, startup_timeout: float = 60.0,
+             nodes_per_process: int | None = None, input_timeout: float = 10.0, startup_timeout: float = 60.0,
              executor: str = "events", subnet: bool = False, record: bool = False, monitor: bool = True,
              record_dt: float = 0.1, extra_remaps: list[str] | None = None, hardware: str | None = None,
              calibration: str | None = None, reconnect: float = 0.0, discovery_server: str = "",
@@ -359,6 +395,9 @@ def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = N
     realtime = realtime or hardware is not None  # the robot runs on the wall clock
     clock_mode = "realtime" if realtime else "lockstep"
     remaps = _check_remaps(extra_remaps or [], cfg.n_oscillators)
+    if nodes_per_process is None:
+        nodes_per_process = default_nodes_per_process(cfg.n_oscillators, literal=bool(
+            respawn or subnet or discovery_server or secure))
     if nodes_per_process < 1:
         raise LaunchError(f"invalid --nodes-per-process {nodes_per_process}: must be >= 1")
     n_procs = -(-cfg.n_oscillators // nodes_per_process)
@@ -629,7 +668,9 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
         summary["timing"] = {"startup_s": monitor.first_wall - t_launch, "run_wall_s": span,
                              "ticks_per_s": n_ticks / span if span > 0 else float("nan"),
                              "real_time_factor": spec.duration * (n_ticks / max(spec.n_ticks, 1)) / span
-                             if span > 0 else float("nan")}
+                             if span > 0 else float("nan"),
+                             "nodes_per_process": spec.nodes_per_process,
+                             "segment_processes": sum(1 for ch in children if ch.indices)}
         recorders = [p for p in parts if p.kind == "recorder"]
         if recorders:
             summary["recording"] = str(recorders[0].path)

@@ -161,3 +161,14 @@ class OneChain:
         else:
             _semi_implicit_euler(x, v, L, self.km, self.cm, g, self.dt, steps, l, F, a)
         return x.reshape(1, self.n), v.reshape(1, self.n)
+
+
+def warm() -> None:
+    """Compile (or load from the cache) the plant's loops: `make setup` runs this once, so that the
+    first plant of a fresh clone does not spend its start-up compiling."""
+    for integrator in INTEGRATOR:
+        OneChain(3, 1.0, 1.0, 0.1, 0.001, integrator).advance(np.zeros(3), np.zeros(3), np.ones(2), np.ones(3), 1)
+
+
+if __name__ == "__main__":
+    warm()

@@ -142,3 +142,46 @@ def stamp_of(t: float) -> tuple[int, int]:
     """(sec, nanosec) of simulated time t >= 0, rounded to the nanosecond: how a lockstep tick is stamped."""
     ns = int(round(t * 1e9))
     return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+class BodyStateHead(NamedTuple):
+    """What a monitor needs of a caterpillar_msgs/BodyState to decide whether to read it all."""
+
+    tick: int
+    n_position: int  # len(position): N
+    n_phase: int  # len(phase): N - 1
+    run_id: str
+
+
+def decode_body_state_head(data: bytes) -> BodyStateHead | None:
+    """The tick, two array lengths and the run id of a BodyState's CDR bytes (header, uint64 tick,
+    eight float64[] and string run_id), walking past the arrays without reading them; None if
+    the bytes are not such a sample."""
+    try:
+        enc = bytes(data[:2])
+        if enc not in _HEAD:
+            return None
+        order = "<" if enc == CDR_LE else ">"
+        u32, u64 = struct.Struct(order + "I"), struct.Struct(order + "Q")
+        (n,) = u32.unpack_from(data, 12)
+        o = 12 + n  # after frame_id, counted from the end of the encapsulation header
+        o += -o % 8
+        (tick,) = u64.unpack_from(data, 4 + o)
+        o += 8
+        lengths = []
+        for _ in range(8):
+            o += -o % 4
+            (count,) = u32.unpack_from(data, 4 + o)
+            o += 4
+            if count:
+                o += -o % 8 + 8 * count
+            lengths.append(count)
+        o += -o % 4
+        (m,) = u32.unpack_from(data, 4 + o)
+        end = 4 + o + 4
+        if m < 1 or end + m > len(data) or data[end + m - 1] != 0:
+            return None
+        run_id = bytes(data[end:end + m - 1]).decode()
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return BodyStateHead(tick, lengths[0], lengths[7], run_id)
