@@ -19,15 +19,20 @@ args = ap.parse_args()
 N = 12
 with Run("model_ii", segments=N, duration=args.step * len(args.sigma), domain=args.domain,
          set={"sigma": args.sigma[0]}) as run:
-    step, lags = 0, []
+    step, lags, changed = 0, [], -1
     for s in run.follow(every=0.1):
         if s.time >= (step + 1) * args.step or s.time >= args.step * len(args.sigma) - 1e-9:
             # the lag of this step: its last third, after the body has settled
-            print(f"sigma {args.sigma[step]:.3f}: rear-to-front lag {np.mean(lags[-len(lags) // 3:]):.3f} rad",
-                  flush=True)
+            lag = f"{np.mean(lags[-len(lags) // 3:]):.3f} rad" if lags else "not measured (the change came too late)"
+            print(f"sigma {args.sigma[step]:.3f}: rear-to-front lag {lag}", flush=True)
             step, lags = step + 1, []
             if step >= len(args.sigma):
                 break
             for k in range(N - 1):  # every segment takes the next value at its next tick
                 run.set_parameters(k, sigma=args.sigma[step])
-        lags.append(s.phase_lag_rad)
+            # lockstep runs ahead of what follow() has yielded: the new value holds from the
+            # graph's tick as of now on (printed, so that a reader sees how late it came)
+            changed = run.tick
+            print(f"  sigma {args.sigma[step]:.3f} from tick {changed} (t = {changed * run.spec.control_dt:.2f} s)", flush=True)
+        if s.tick > changed:
+            lags.append(s.phase_lag_rad)

@@ -304,6 +304,12 @@ class Run:
             yield BodySample(tick, tick * dt, np.asarray(x), np.asarray(theta), float(np.mean(x)) - x0)
             next_tick = (tick // step + 1) * step
 
+    @property
+    def tick(self) -> int:
+        """The newest tick of the body this process has heard (-1 before the first); in lockstep the
+        graph runs as fast as it can, so it is ahead of what `follow` has yielded so far."""
+        return self._monitor.last_tick if self._monitor is not None else -1
+
     def _wait_monitor(self, timeout: float | None):
         if self._thread is None:
             raise LaunchError("the run was not started: call start() first")
@@ -372,6 +378,7 @@ class _Steering:
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.lock = threading.Lock()
+        self.clients: dict[str, Any] = {}  # parameter clients by node, kept: a new one is discovered anew
 
     def _until(self, predicate, timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
@@ -385,7 +392,9 @@ class _Steering:
         from rclpy.parameter_client import AsyncParameterClient
 
         with self.lock:
-            client = AsyncParameterClient(self.node, node)
+            client = self.clients.get(node)
+            if client is None:
+                client = self.clients[node] = AsyncParameterClient(self.node, node)
             self._until(client.services_are_ready, timeout, f"parameters of {node}")
             params = [Parameter(k, value=float(v) if isinstance(v, int) and not isinstance(v, bool) else v)
                       for k, v in values.items()]

@@ -727,8 +727,13 @@ def _root_cause(children: list[Child], grace: float = 1.0, where: str = "") -> R
 
     ch, code = min(failed, key=tick)
     host = where.removeprefix(" on ") or None
-    return failure(f"node {NAMESPACE}/{ch.name} exited with status {code}: {ch.reason()}{where}",
-                   node=f"{NAMESPACE}/{ch.name}", status=code, host=host)
+    reason = ch.reason()
+    if len(ch.indices) > 1:  # a process of several segment nodes: the node that failed names itself
+        m = re.search(rf"({re.escape(NAMESPACE)}/segment_\d+): ", reason)
+        return failure(f"process {ch.name} exited with status {code}: {reason}{where}",
+                       node=m.group(1) if m else None, status=code, host=host)
+    node = f"{NAMESPACE}/{ch.name}"
+    return failure(f"node {node} exited with status {code}: {reason}{where}", node=node, status=code, host=host)
 
 
 def _sigterm_as_interrupt(signum, frame) -> None:

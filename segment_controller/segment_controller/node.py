@@ -308,10 +308,14 @@ class SegmentNode(Node):
         else:
             limit = self.timeout
         if waited > limit:
-            missing = ", ".join(self.missing_inputs())
-            dropped = f" ({self.drops.total} inputs dropped: {_nonzero(self.drops.by_reason)})" if self.drops.total else ""
-            raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
-                               f"within {limit:g} s{dropped}" + self._foreign_hint())
+            raise InputTimeout(self.stall(limit))
+
+    def stall(self, limit: float) -> str:
+        """What this lockstep node is waiting for (which inputs, which tick), as a timeout reports it."""
+        missing = ", ".join(self.missing_inputs())
+        dropped = f" ({self.drops.total} inputs dropped: {_nonzero(self.drops.by_reason)})" if self.drops.total else ""
+        return (f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
+                f"within {limit:g} s{dropped}" + self._foreign_hint())
 
     def _foreign_hint(self) -> str:
         if not self.drops.foreign_runs:
@@ -367,6 +371,21 @@ def spin(executor) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
+def _root_of_stall(nodes: list[SegmentNode], exc: Exception) -> Exception:
+    """In a process of several lockstep nodes, the first timeout may be a node that waits on a
+    stuck neighbour of the same process: report the one stuck at the earliest tick instead
+    (the launcher does the same across processes)."""
+    if not isinstance(exc, InputTimeout) or len(nodes) < 2:
+        return exc
+    stuck = [(n.tick, n.k) for n in nodes if n.mode == "lockstep" and n.missing_inputs()]
+    if not stuck:
+        return exc
+    tick, k = min(stuck)
+    node = next(n for n in nodes if n.k == k)
+    limit = node.startup_timeout if node.tick < node.start_tick + WARMUP_TICKS else node.timeout
+    return InputTimeout(node.stall(limit if node.running else node.discovery_timeout))
+
+
 def run_nodes(node_factories, args=None, executor: str = "events") -> int:
     """Create nodes, spin them on one executor, and map failures to exit codes."""
     nodes = []
@@ -383,6 +402,7 @@ def run_nodes(node_factories, args=None, executor: str = "events") -> int:
             try:
                 spin(ex)
             except (InputTimeout, MixedInputs) as exc:
+                exc = _root_of_stall(nodes, exc)
                 nodes[0].get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 return EXIT_TIMEOUT if isinstance(exc, InputTimeout) else EXIT_MIXED

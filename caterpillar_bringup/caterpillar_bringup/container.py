@@ -1,0 +1,85 @@
+"""Several of the run's nodes in one process: the plant and segment nodes, composed.
+
+    python -m caterpillar_bringup.container [--plant] --index 0,1,2 --ros-args ...
+
+This is ROS 2's manual composition: each node is still its own rclpy node with its
+own name, parameters, topics and remaps (the node-prefixed remap rules of the
+command line reach only their node), and they talk over DDS as before; in one
+process Fast DDS hands a sample from a writer to a reader of the same participant
+without a transport, where between processes each one costs a shared-memory push,
+a listener thread's wake-up and the executor's. Nothing a segment hears changes.
+
+Exit codes are those of the nodes: the plant's (a failure, a mixed input), else a
+segment's (3: an input timed out, 6: mixed inputs), 2 for a bad parameter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+
+def main(args=None) -> None:
+    from rclpy.utilities import remove_ros_args
+
+    from plant_sim import node as plant_node
+    from segment_controller import node as segment_node
+    from segment_controller.errors import ParameterError
+
+    argv = sys.argv if args is None else args
+    ap = argparse.ArgumentParser(prog="container", description=__doc__.splitlines()[0])
+    ap.add_argument("--plant", action="store_true", help="host the plant node too")
+    ap.add_argument("--index", default="", help="the segment indices to host, a comma list")
+    ap.add_argument("--executor", choices=("events", "single"), default="events")
+    opts = ap.parse_args(remove_ros_args(args=argv)[1:])
+    indices = [int(i) for i in opts.index.split(",") if i]
+    stop = segment_node.STOP
+    code = 0
+    plant, segments = None, []
+    try:
+        with segment_node._ros_context(argv):
+            try:
+                plant = plant_node.PlantNode() if opts.plant else None
+                segments = [segment_node.SegmentNode(k) for k in indices]
+            except (ParameterError, plant_node.ParameterError) as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                sys.exit(2)
+            except plant_node.HardwareError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                sys.exit(plant_node.EXIT_HARDWARE)
+            ex = segment_node.make_executor(opts.executor)
+            for node in ([plant] if plant else []) + segments:
+                ex.add_node(node)
+            try:
+                while rclpy.ok() and not stop.is_set() and not (plant and plant.complete):
+                    ex.spin_once(timeout_sec=0.1)
+                if plant and plant.complete:
+                    plant.get_logger().info(f"run complete at tick {plant.tick}")
+                    plant._publish_diagnostics()
+                    plant.flush()
+                    print("published " + json.dumps(dict(plant.published)), file=sys.stderr, flush=True)
+            except plant_node.PlantFailure as exc:
+                plant.get_logger().error(str(exc))
+                print(f"error: {exc}", file=sys.stderr, flush=True)
+                code = exc.code
+            except (segment_node.InputTimeout, segment_node.MixedInputs) as exc:
+                (segments or [plant])[0].get_logger().error(str(exc))
+                print(f"error: {exc}", file=sys.stderr, flush=True)
+                code = segment_node.EXIT_TIMEOUT if isinstance(exc, segment_node.InputTimeout) else segment_node.EXIT_MIXED
+            finally:
+                for node in segments:
+                    print("published " + json.dumps({node.pub.topic_name: node.published}), file=sys.stderr, flush=True)
+                    node.destroy_node()
+                if plant:
+                    plant.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()
