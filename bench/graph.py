@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -56,8 +55,8 @@ if role == "ping":
     while time.perf_counter() - t0 < seconds:
         ex.spin_once(timeout_sec=0.1)
     print(count[0] / (time.perf_counter() - t0), (time.process_time() - c0) / max(count[0], 1), flush=True)
-else:
-    while time.perf_counter() - t0 < seconds:
+else:  # until ping is done (it starts later), then a little idle spinning, counted in its CPU
+    while time.perf_counter() - t0 < seconds + 3:
         ex.spin_once(timeout_sec=0.1)
     print((time.process_time() - c0) / max(count[0], 1), flush=True)
 """
@@ -80,7 +79,8 @@ KINDS = (("plant", "plant_sim.node"), ("segments", "segment_controller.node"), (
 
 class CpuWatch:
     """CPU seconds of the run's node processes by kind (found by the run's log folder on
-    their command line), over the steady part: from the plant's "graph complete" to the end."""
+    their command line; "launcher" is this process: the monitor, and this watch's own polling),
+    over the steady part: from the plant's "graph complete" to the end."""
 
     def __init__(self, log_dir: Path) -> None:
         self.log_dir, self.stop = log_dir, threading.Event()
@@ -100,13 +100,15 @@ class CpuWatch:
                     continue
                 try:
                     cmd = (pid_dir / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-                    if str(self.log_dir) not in cmd:
+                    if str(self.log_dir) not in cmd and int(pid_dir.name) != os.getpid():
                         continue
                     fields = (pid_dir / "stat").read_text().rsplit(")", 1)[1].split()
                 except OSError:
                     continue
                 cpu = (int(fields[11]) + int(fields[12])) / tck
                 kind = next((k for k, needle in KINDS if needle in cmd), None)
+                if int(pid_dir.name) == os.getpid():  # this process: the launcher's monitor (and this watch)
+                    kind = "launcher"
                 if kind is None or not steady:
                     continue
                 pid = int(pid_dir.name)
@@ -132,14 +134,11 @@ def graph(segments: int, duration: float, domain: int, **kw) -> dict:
     cfg = config.load("model_ii", {"segments": segments, "duration": duration})
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
         watch = CpuWatch(Path(tmp))
-        before = resource.getrusage(resource.RUSAGE_SELF)
         s = launch.run(cfg, domain=domain, log_dir=tmp, **kw)
-        after = resource.getrusage(resource.RUSAGE_SELF)
         cores = watch.cores()
     t = s["timing"]
     rate = t["ticks_per_s"]
-    launcher = (after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime) / t["run_wall_s"]
-    cpu = {**{k: v / rate * 1e3 for k, v in cores.items()}, "launcher": launcher / rate * 1e3}
+    cpu = {k: v / rate * 1e3 for k, v in cores.items()}
     return {"ticks_per_s": rate, "startup_s": t["startup_s"], "segment_nodes": segments - 1,
             "segment_processes": t["segment_processes"], "nodes_per_process": t["nodes_per_process"],
             "cpu_ms_per_tick": cpu, "summary": s}
@@ -158,9 +157,13 @@ def main() -> None:
     args = ap.parse_args()
     d = args.domain
     res: dict = {"benchmark": "node_graph", "cores": len(os.sched_getaffinity(0))}
-    rate, cpu = pingpong(d)
+    # the floor, three times (this machine's wake-up latency wanders): the median is the reference
+    pings = sorted(pingpong(d) for _ in range(3))
+    rate, cpu = pings[1]
     res["pingpong_rt_per_s"], res["pingpong_cpu_us_per_rt"] = rate, cpu * 1e6
-    print(f"ping-pong (2 processes)              {rate:8.0f} round trips/s, {cpu * 1e6:5.0f} us CPU each")
+    res["pingpong_runs"] = [p[0] for p in pings]
+    print(f"ping-pong (2 processes)              {rate:8.0f} round trips/s (median of "
+          f"{', '.join(f'{p[0]:.0f}' for p in pings)}), {cpu * 1e6:5.0f} us CPU each")
 
     def line(label: str, n: int, r: dict) -> None:
         cpu = ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_ms_per_tick"].items())

@@ -61,6 +61,37 @@ def test_lockstep_graph_equals_the_reference_integrator(model, segments, duratio
     assert graph["gait"] == summary["gait"]
 
 
+@pytest.mark.parametrize("layout,processes,composed", [
+    (["--nodes-per-process", "1"], 11, 0),  # the literal layout: a process per segment
+    (["--nodes-per-process", "4"], 3, 0),
+    (["--compose", "--nodes-per-process", "6"], 1, 6),  # the plant's process hosts segments 0-5
+])
+def test_every_layout_equals_the_reference_and_keeps_one_node_per_segment(layout, processes, composed, ros_domain,
+                                                                         tmp_path):
+    out = launch("--config", "model_ii", "--segments", "12", "--duration", "3", "--seed", "5", *layout,
+                 domain=ros_domain, log_dir=tmp_path)
+    graph = json.loads(out.stdout)
+    ref = reference.simulate(config.load("model_ii", {"segments": 12, "duration": 3.0, "seed": 5}))
+    np.testing.assert_allclose(graph["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(graph["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
+    assert graph["timing"]["segment_processes"] == processes and graph["timing"]["composed"] == composed
+    logs = sorted(p.name for p in tmp_path.glob("*.log"))
+    assert len(logs) == processes + 1, logs  # the plant's and one per segment process
+    published = [json.loads(line[len("published "):]) for p in tmp_path.glob("*.log")
+                 for line in p.read_text().splitlines() if line.startswith("published ")]
+    phases = {t for d in published for t in d if t.endswith("/phase")}
+    assert phases == {f"/caterpillar/segment_{k}/phase" for k in range(11)}  # each segment its own node
+
+
+def test_the_default_layout_follows_the_cores_and_stays_literal_where_a_process_is_a_board():
+    from caterpillar_bringup.launch import default_nodes_per_process as layout
+
+    assert layout(11, cores=2) == 11  # one core for the plant, one for a process of every segment
+    assert layout(11, cores=4) == 4 and layout(47, cores=4) == 16
+    assert layout(11, cores=1) == 11 and layout(3, cores=64) == 1
+    assert layout(11, cores=2, literal=True) == 1  # hosts, respawn: a process per segment
+
+
 def test_cli_launch_and_simulate_agree_on_the_done_when_run(ros_domain, tmp_path):
     args = ["--config", "model_ii", "--segments", "12", "--duration", "10"]
     graph = json.loads(launch(*args, domain=ros_domain, log_dir=tmp_path).stdout)

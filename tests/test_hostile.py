@@ -291,6 +291,42 @@ def campaign(fz: Fuzzer, rng: random.Random, run_id: str, reasons: tuple, n: int
     return sent
 
 
+def malformed(fz: Fuzzer, rng: random.Random, run_id: str, n: int, sent: dict[str, Counter]) -> None:
+    """n byte strings that are not samples of the topic's type, published as serialized messages on
+    segment_1/phase and segment_2/shear: truncated real samples, a run id that is not UTF-8, a
+    length past the end, an unknown encapsulation, random bytes. The nodes read their inputs as bytes
+    (segment_controller/wire.py): each must be dropped and counted as malformed, none may stop a node."""
+    from caterpillar_msgs.msg import SegmentPhase, SegmentShear
+    from segment_controller import wire
+
+    for topic, cls, enc, n_values, subs in (("/caterpillar/segment_1/phase", SegmentPhase, wire.phase_encoder(1, run_id), 2, 3),
+                                            ("/caterpillar/segment_2/shear", SegmentShear, wire.shear_encoder(2, run_id), 1, 1)):
+        good = enc.encode(0, 0, max(fz.tick, 0) + 5, *([0.5] * n_values))
+        blobs = []
+        for _ in range(n // 2):
+            kind = rng.randrange(5)
+            if kind == 0:
+                blob = good[:rng.randrange(4, len(good) - 1)]
+            elif kind == 1:
+                blob = good[:-3] + b"\xff\xfe" + good[-1:]
+            elif kind == 2:
+                blob = good[:12] + (2**31 + rng.randrange(1000)).to_bytes(4, "little") + good[16:]
+            elif kind == 3:
+                blob = b"\x00\x07" + good[2:]
+            else:
+                blob = b"\x00\x01\x00\x00" + bytes(rng.randrange(256) for _ in range(rng.randrange(0, 40)))
+            if wire.decode_phase(blob) is None and wire.decode_shear(blob) is None:
+                blobs.append(blob)
+        pub = fz.publisher(topic, cls, subs)
+        for i in range(0, len(blobs), 5):
+            for blob in blobs[i:i + 5]:
+                pub.publish(blob)
+            end = time.monotonic() + PAUSE
+            while time.monotonic() < end:
+                fz.ex.spin_once(timeout_sec=0.01)
+        sent[topic]["malformed"] += len(blobs)
+
+
 def garbage_states_and_diagnostics(fz: Fuzzer, rng: random.Random, n: int) -> int:
     """BodyStates of other runs (random values and sizes in every field) for the launcher's monitor and
     recorders, and DiagnosticArrays with random names, levels and values (some pretending to be the
@@ -378,6 +414,7 @@ def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_ever
         wait_for_line(tmp_path / "plant.log", "graph complete", 90)
         fz.spin_until(lambda: fz.tick >= 100)
         sent = campaign(fz, rng, run_id, REASONS_LOCKSTEP, 150)
+        malformed(fz, rng, run_id, 40, sent)
         grips = bad_grips(fz, rng, 12, 5)
         states = garbage_states_and_diagnostics(fz, rng, 30)
         assert fz.tick < 3500, "the run nearly ended before the campaign did: lengthen it"

@@ -80,7 +80,8 @@ class Run:
                  duration: float | None = None, seed: int | None = None, set: Mapping[str, Any] | None = None,
                  segment_params: Mapping[int, Mapping[str, Any]] | None = None, realtime: bool = False,
                  domain: int | None = None, record: str | Path | None = None, remaps: Sequence[str] = (),
-                 respawn: bool = False, nodes_per_process: int | None = None, input_timeout: float = 10.0,
+                 respawn: bool = False, nodes_per_process: int | None = None, compose: bool = False,
+                 input_timeout: float = 10.0,
                  startup_timeout: float = 60.0, discovery_timeout: float | None = None, subnet: bool = False,
                  discovery_server: str = "", hardware: str | None = None, calibration: str | None = None,
                  reconnect: float = 0.0, executor: str = "events", parts: Sequence[str | Part] | None = None,
@@ -111,7 +112,7 @@ class Run:
         if domain is not None:
             _launch.validate_domain(domain)
         spec = _launch.describe(cfg, realtime=realtime, domain=domain, respawn=respawn,
-                                nodes_per_process=nodes_per_process, input_timeout=input_timeout,
+                                nodes_per_process=nodes_per_process, compose=compose, input_timeout=input_timeout,
                                 startup_timeout=startup_timeout, discovery_timeout=discovery_timeout,
                                 executor=executor, subnet=subnet or run_file is not None or hosts is not None,
                                 record=record is not None, extra_remaps=list(remaps), hardware=hardware,

@@ -101,6 +101,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         run = Run(args.config, segments=args.segments, duration=args.duration, seed=args.seed,
                   set=config.parse_set(args.set), realtime=args.realtime, domain=args.domain, record=args.record,
                   remaps=args.remap, respawn=args.respawn, nodes_per_process=args.nodes_per_process,
+                  compose=args.compose,
                   input_timeout=args.input_timeout, startup_timeout=args.startup_timeout,
                   discovery_timeout=args.discovery_timeout, subnet=args.subnet,
                   discovery_server=args.discovery_server or "", hardware=args.hardware,
@@ -511,6 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="host K segment nodes per process (1: one process per segment, the literal layout); "
                         "default: one process per segment across hosts or with --respawn, else the segments "
                         "share (cores - 1) processes")
+    p.add_argument("--compose", action="store_true",
+                   help="the plant's process also hosts the first process's worth of segment nodes "
+                        "(ROS 2 manual composition; slower on 2 cores, see README)")
     p.add_argument("--input-timeout", type=float, default=10.0, help="seconds a lockstep node waits for an input")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="seconds the graph may take to discover itself and make its first ticks")

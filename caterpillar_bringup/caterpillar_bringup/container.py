@@ -67,6 +67,7 @@ def main(args=None) -> None:
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 code = exc.code
             except (segment_node.InputTimeout, segment_node.MixedInputs) as exc:
+                exc = segment_node._root_of_stall(segments, exc)
                 (segments or [plant])[0].get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 code = segment_node.EXIT_TIMEOUT if isinstance(exc, segment_node.InputTimeout) else segment_node.EXIT_MIXED

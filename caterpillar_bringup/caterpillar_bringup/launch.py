@@ -117,6 +117,7 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "integrator": cfg.integrator, "shear_source": cfg.shear_source, "clock_mode": clock_mode,
             "duration": cfg.duration, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
             "discovery_timeout": discovery, "expect_state_subscribers": expect_state_subscribers,
+            "expect_monitors": expect_state_subscribers,
             "run_id": run_id,
         }}}
     for k in range(cfg.n_oscillators):
@@ -235,11 +236,31 @@ class Monitor:
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self._diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.node.create_timer(0.25, self._announce)
         self._ex = EventsExecutor(context=self._ctx)
         self._ex.add_node(self.node)
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+
+    def _announce(self) -> None:
+        """Until the first body state arrives: "ready" on /diagnostics once this node's readers have
+        matched the plant's writers. The plant waits for it (expect_monitors): its own count of
+        subscribers is the writer's side of the match, and the reader's side can follow seconds
+        later (a discovery message repaired at the next heartbeat), by when a fast lockstep run is
+        over and its states reach the monitor in one late burst."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        if self.first_wall is not None:
+            return
+        subs = list(self.node.subscriptions)
+        if any(sub.get_publisher_count() < 1 for sub in subs):
+            return
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=f"{NAMESPACE}/{self.name}: ready",
+                                  message="monitor ready: its readers matched the plant's writers",
+                                  values=[KeyValue(key="run_id", value=self.run_id)])
+        self._diag_pub.publish(DiagnosticArray(status=[status]))
 
     def _spin(self) -> None:
         # spin_once in a loop: EventsExecutor.shutdown() from another thread can hang
@@ -388,7 +409,7 @@ def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = N
              record_dt: float = 0.1, extra_remaps: list[str] | None = None, hardware: str | None = None,
              calibration: str | None = None, reconnect: float = 0.0, discovery_server: str = "",
              heartbeat_ms: float | None = None, discovery_timeout: float | None = None,
-             run_id: str | None = None, secure: bool = False) -> RunSpec:
+             run_id: str | None = None, secure: bool = False, compose: bool = False) -> RunSpec:
     """The run description every host of the run reads (validated before anything starts)."""
     input_timeout, startup_timeout, reconnect = float(input_timeout), float(startup_timeout), float(reconnect)
     discovery_timeout = float(discovery_timeout) if discovery_timeout is not None else None
@@ -440,7 +461,9 @@ def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = N
                    # only add to the burst that stalls Fast DDS 2.14's TLS channel, net/tls.py)
                    heartbeat_ms=heartbeat_ms if heartbeat_ms is not None else
                    (20.0 if (subnet or discovery_server) and not secure else 0.0),
-                   secure=secure)
+                   secure=secure, compose=bool(compose))
+    if spec.compose and respawn:
+        raise LaunchError("--compose with --respawn: a respawn restarts one segment's process, not the plant's")
     plant["expect_nodes"] = spec.node_names()
     return spec
 
@@ -463,11 +486,28 @@ def _part_children(spec: RunSpec, parts: list[Part], run_dir: Path, params_file:
     py = sys.executable
     extra = spec.remaps
     children: list[Child] = []
+    K = spec.n_oscillators
+
+    def remaps_of(group: list[int]) -> list[str]:
+        out = []
+        for k in group:
+            for rule in extra.get(segment_name(k), []) + segment_remaps(k, K):  # the first match wins
+                out += ["-r", rule]
+        return out
+
+    # composed: the plant's process also hosts the first group of segments (when both are here)
+    first = next((p for p in parts if p.kind == "segments" and p.first == 0), None)
+    hosted = list(range(0, min(first.last + 1, spec.nodes_per_process))) if (
+        spec.compose and first is not None and any(p.kind == "plant" for p in parts)) else []
     for part in parts:
         if part.kind == "plant":
             plant_remaps = [arg for rule in extra.get("plant", []) for arg in ("-r", rule)]
-            children.insert(0, Child("plant", [py, "-m", "plant_sim.node", "--executor", spec.executor] + ros
-                                     + plant_remaps, run_dir / "plant.log"))
+            if hosted:
+                cmd = [py, "-m", "caterpillar_bringup.container", "--plant", "--index", ",".join(map(str, hosted)),
+                       "--executor", spec.executor] + ros + plant_remaps + remaps_of(hosted)
+            else:
+                cmd = [py, "-m", "plant_sim.node", "--executor", spec.executor] + ros + plant_remaps
+            children.insert(0, Child("plant", cmd, run_dir / "plant.log", indices=tuple(hosted)))
         elif part.kind == "recorder":
             children.append(Child("recorder", [py, "-m", "caterpillar_bringup.recorder", str(part.path),
                                                "--ros-args", "-r", f"__ns:={NAMESPACE}",
@@ -491,13 +531,11 @@ def _part_children(spec: RunSpec, parts: list[Part], run_dir: Path, params_file:
                 cmd = discovery_server_command(host, int(port))
             children.append(Child("discovery-server", cmd, run_dir / "discovery_server.log", env=server_env))
         elif part.kind == "segments":
-            K = spec.n_oscillators
             for start in range(part.first, part.last + 1, spec.nodes_per_process):
-                group = list(range(start, min(part.last + 1, start + spec.nodes_per_process)))
-                remaps = []
-                for k in group:
-                    for rule in extra.get(segment_name(k), []) + segment_remaps(k, K):  # the first match wins
-                        remaps += ["-r", rule]
+                group = [k for k in range(start, min(part.last + 1, start + spec.nodes_per_process)) if k not in hosted]
+                if not group:
+                    continue
+                remaps = remaps_of(group)
                 name = segment_name(group[0]) if len(group) == 1 else f"segments {group[0]}-{group[-1]}"
                 children.append(Child(name, [py, "-m", "segment_controller.node", "--executor", spec.executor,
                                              "--index", ",".join(map(str, group))] + ros + remaps,
@@ -665,12 +703,21 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
         summary["inputs"] = {"dropped": monitor.inputs, **{k: int(v) for k, v in monitor.plant_stats.items()
                                                            if k in ("refused_set_grip", "duplicated_topics")}}
         span = monitor.last_wall - monitor.first_wall
-        summary["timing"] = {"startup_s": monitor.first_wall - t_launch, "run_wall_s": span,
+        startup = monitor.first_wall - t_launch
+        ps = monitor.plant_stats
+        plant_clock = ps.get("loop_s", 0) > 0 and ps.get("ticks", -1) >= n_ticks and not spec.realtime
+        if plant_clock:  # the plant's own clock of its whole loop (its last status): the monitor may hear states late
+            span = ps["loop_s"]  # (a reader matched after the run began gets the history in one burst)
+            if any(p.kind == "plant" for p in parts):  # the same host: one CLOCK_MONOTONIC
+                startup = ps["loop_started_monotonic"] - t_launch
+        summary["timing"] = {"startup_s": startup, "run_wall_s": span,
+                             "clock": "plant" if plant_clock else "monitor",
                              "ticks_per_s": n_ticks / span if span > 0 else float("nan"),
                              "real_time_factor": spec.duration * (n_ticks / max(spec.n_ticks, 1)) / span
                              if span > 0 else float("nan"),
                              "nodes_per_process": spec.nodes_per_process,
-                             "segment_processes": sum(1 for ch in children if ch.indices)}
+                             "segment_processes": sum(1 for ch in children if ch.indices and ch.name != "plant"),
+                             "composed": len(children[0].indices) if children[0].name == "plant" else 0}
         recorders = [p for p in parts if p.kind == "recorder"]
         if recorders:
             summary["recording"] = str(recorders[0].path)
@@ -728,8 +775,8 @@ def _root_cause(children: list[Child], grace: float = 1.0, where: str = "") -> R
     ch, code = min(failed, key=tick)
     host = where.removeprefix(" on ") or None
     reason = ch.reason()
-    if len(ch.indices) > 1:  # a process of several segment nodes: the node that failed names itself
-        m = re.search(rf"({re.escape(NAMESPACE)}/segment_\d+): ", reason)
+    if len(ch.indices) > 1 or (ch.name == "plant" and ch.indices):  # a process of several nodes: the one that failed names itself
+        m = re.search(rf"({re.escape(NAMESPACE)}/(?:segment_\d+|plant)): ", reason)
         return failure(f"process {ch.name} exited with status {code}: {reason}{where}",
                        node=m.group(1) if m else None, status=code, host=host)
     node = f"{NAMESPACE}/{ch.name}"

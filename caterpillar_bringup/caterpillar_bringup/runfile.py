@@ -65,6 +65,7 @@ class RunSpec:
     discovery: Discovery = field(default_factory=Discovery)
     config: str = ""
     nodes_per_process: int = 1
+    compose: bool = False  # the plant's process also hosts the first group of segment nodes (container.py)
     executor: str = "events"
     input_timeout: float = 10.0
     startup_timeout: float = 60.0

@@ -65,6 +65,10 @@ class SimulatedChain:
         self.shear_source = shear_source
         self.n_masses = params.n_masses
         self.kernel = compiled.OneChain(params.n_masses, params.m, params.k, params.c, params.dt, params.integrator)
+        # numba loads the machine code at the first call (0.3-0.4 s): here, not in the first tick
+        # (in real time that first tick was a 370 ms gap, 37 missed ticks)
+        n = params.n_masses
+        self.kernel.advance(np.zeros(n), np.zeros(n), np.ones(n - 1), np.zeros(n), 1)
         self.substeps_per_second = 1.0 / params.dt
         self.alpha = np.asarray(params.alpha, dtype=float)[None, :]
         self.state: chain.ChainState | None = None

@@ -109,6 +109,7 @@ class PlantNode(Node):
         self.declare_parameter("clock_every", 1)
         self.declare_parameter("expect_state_subscribers", 0)
         self.declare_parameter("expect_observers", 0)  # e.g. a recorder: must hear every topic from tick 0
+        self.declare_parameter("expect_monitors", 0)  # monitors that say "ready" on /diagnostics (the launcher's)
         self.declare_parameter("backend", "sim")  # "sim" (the chain) or "serial" (the robot's board)
         self.declare_parameter("port", "")
         self.declare_parameter("calibration", "")  # YAML file (caterpillar calibrate); empty: defaults
@@ -154,6 +155,8 @@ class PlantNode(Node):
         self.clock_every = max(1, int(g("clock_every")))
         self.expect_state_subs = int(g("expect_state_subscribers"))
         self.observers = int(g("expect_observers"))
+        self.expect_monitors = int(g("expect_monitors"))
+        self.ready_monitors: set[str] = set()  # names of this run's monitors whose readers have matched
         ns = self.get_namespace().rstrip("/")
         self.expect_nodes = [n for n in g("expect_nodes") if n] or [f"{ns}/segment_{k}" for k in range(self.K)]
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -170,11 +173,14 @@ class PlantNode(Node):
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.mode == "lockstep" else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(SetGrip, "set_grip", self._on_set_grip)
+        if self.expect_monitors:
+            self.ready_sub = self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
 
         self.published: collections.Counter = collections.Counter()  # per topic, reported at the end
         self.tick = 0
         self.complete = False  # the run reached `duration`: the spin loop ends (not an exception: rclpy logs those)
         self.started = False
+        self.loop_started = self.loop_ended = None  # time.monotonic() of the first and the last lockstep tick
         self.ready = False
         self.buffer = inputs.TickBuffer()  # lockstep phases by tick and segment (bounded)
         self.latest: dict[int, tuple[float, float]] = {}
@@ -236,7 +242,19 @@ class PlantNode(Node):
                 missing.append(pub.topic_name + f" (fewer than {want} subscribers)")
         if self.state_pub.get_subscription_count() < self.expect_state_subs + obs:
             missing.append(self.state_pub.topic_name + f" (fewer than {self.expect_state_subs + obs} subscribers)")
+        if len(self.ready_monitors) < self.expect_monitors:
+            missing.append(f"/diagnostics (a ready monitor: {len(self.ready_monitors)} of {self.expect_monitors})")
         return missing
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """Monitors of this run say "ready" here once their readers have matched this node's writers."""
+        if self.ready:
+            return
+        for status in msg.status:
+            if status.name.endswith(": ready") and any(kv.key == "run_id" and kv.value == self.run_id
+                                                         for kv in status.values):
+                if len(self.ready_monitors) < 64:
+                    self.ready_monitors.add(status.name[:-len(": ready")])
 
     def _watch(self) -> None:
         now = time.monotonic()
@@ -350,11 +368,13 @@ class PlantNode(Node):
             if not self.started:
                 self.backend.start(L)
                 self.started = True
+                self.loop_started = time.monotonic()  # the lockstep loop's own timing, for the summary
                 self._publish_shear(self.backend.read(), 0, 0.0)
             reading = self.backend.read()
             self._publish_state(reading, n, n * self.dt, theta)
             self.last_progress = time.monotonic()
             if self.n_ticks and n >= self.n_ticks:
+                self.loop_ended = time.monotonic()
                 self.complete = True
                 return
             self.backend.write(L)
@@ -441,6 +461,9 @@ class PlantNode(Node):
             message = f"{stats['missed']} missed, {stats['late']} late of {stats['ticks']} ticks"
         else:
             stats["ticks"] = self.tick
+            if self.loop_started is not None:  # CLOCK_MONOTONIC: one clock for every process of a host
+                stats["loop_started_monotonic"] = self.loop_started
+                stats["loop_s"] = (self.loop_ended or time.monotonic()) - self.loop_started
             level, message = DiagnosticStatus.OK, f"lockstep, tick {self.tick}"
         if self.drops.by_reason["foreign"]:
             stats["foreign"] = self.drops.by_reason["foreign"]
