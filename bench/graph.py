@@ -148,9 +148,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="4,12,24,48,96", help="N values (masses), default layout, lockstep")
     ap.add_argument("--literal-sizes", default="4,12", help="N values with one process per segment")
-    ap.add_argument("--realtime-sizes", default="12,48,96,144,192",
+    ap.add_argument("--realtime-sizes", default="12,24,36,48,96",
                     help="N values at 100 Hz (in order; it stops after the first that misses)")
-    ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per lockstep run")
+    ap.add_argument("--duration", type=float, default=20.0,
+                    help="simulated seconds per lockstep run (long enough for the CPU per tick to be read)")
     ap.add_argument("--realtime-duration", type=float, default=10.0)
     ap.add_argument("--domain", type=int, default=200)
     ap.add_argument("--realtime-only", action="store_true", help="only the real-time part")

@@ -94,3 +94,19 @@ def test_wrap_range():
 def test_invalid_oscillator_parameters_are_named(kwargs, name):
     with pytest.raises(ParameterError, match=name):
         osc.OscillatorParams(**kwargs)
+
+
+@pytest.mark.parametrize("waveform", ["cosine", "robot"])
+def test_the_nodes_scalar_step_is_the_numpy_step_bit_for_bit(waveform):
+    import random
+
+    rng = random.Random(7)
+    for _ in range(20000):
+        p = osc.OscillatorParams(omega=rng.uniform(0, 10), epsilon=rng.uniform(0, 2), sigma=rng.uniform(0, 3),
+                                 L_bar=rng.uniform(0.1, 2), A=rng.uniform(0, 0.99), waveform=waveform)
+        theta = rng.uniform(0, 2 * math.pi)
+        rear = rng.choice([None, rng.uniform(0, 2 * math.pi)])
+        front = rng.choice([None, rng.uniform(0, 2 * math.pi)])
+        shear, dt = rng.uniform(-5, 5), rng.choice([0.01, 0.002, 0.05])
+        assert osc.step1(theta, rear, front, shear, dt, p) == float(osc.step(theta, rear, front, shear, dt, p))
+        assert osc.resting_length1(theta, p) == float(osc.resting_length(theta, p))

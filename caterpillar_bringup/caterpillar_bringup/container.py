@@ -19,7 +19,6 @@ import argparse
 import json
 import sys
 
-import rclpy
 from rclpy.executors import ExternalShutdownException
 
 
@@ -37,7 +36,6 @@ def main(args=None) -> None:
     ap.add_argument("--executor", choices=("events", "single"), default="events")
     opts = ap.parse_args(remove_ros_args(args=argv)[1:])
     indices = [int(i) for i in opts.index.split(",") if i]
-    stop = segment_node.STOP
     code = 0
     plant, segments = None, []
     try:
@@ -55,8 +53,7 @@ def main(args=None) -> None:
             for node in ([plant] if plant else []) + segments:
                 ex.add_node(node)
             try:
-                while rclpy.ok() and not stop.is_set() and not (plant and plant.complete):
-                    ex.spin_once(timeout_sec=0.1)
+                segment_node.spin(ex, done=lambda: plant is not None and plant.complete)
                 if plant and plant.complete:
                     plant.get_logger().info(f"run complete at tick {plant.tick}")
                     plant._publish_diagnostics()

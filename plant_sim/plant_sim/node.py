@@ -52,7 +52,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from caterpillar_msgs.msg import BodyState, SegmentPhase, SegmentShear
 from caterpillar_msgs.srv import SetGrip
 
-from segment_controller import inputs, wire  # what a node accepts of the exchange messages, and their bytes (pure, shared)
+from segment_controller import inputs, node as segment_node, wire  # what a node accepts of the exchange messages, and their bytes (pure, shared)
 
 from . import chain
 from .backend import BodyReading, SimulatedChain
@@ -371,9 +371,9 @@ class PlantNode(Node):
                 self.loop_started = time.monotonic()  # the lockstep loop's own timing, for the summary
                 self._publish_shear(self.backend.read(), 0, 0.0)
             reading = self.backend.read()
-            self._publish_state(reading, n, n * self.dt, theta)
             self.last_progress = time.monotonic()
             if self.n_ticks and n >= self.n_ticks:
+                self._publish_state(reading, n, n * self.dt, theta)
                 self.loop_ended = time.monotonic()
                 self.complete = True
                 return
@@ -382,6 +382,8 @@ class PlantNode(Node):
             self.tick = n + 1
             self.buffer.advance(self.tick)
             self._publish_shear(self.backend.read(), n + 1, (n + 1) * self.dt)
+            # tick n's state after tick n+1's shears: the segments start on those while this is sent
+            self._publish_state(reading, n, n * self.dt, theta)
 
     # ------------------------------------------------------------------ realtime
     def _realtime_tick(self) -> None:
@@ -586,8 +588,7 @@ def main(args=None) -> None:
                 ex = rclpy.executors.SingleThreadedExecutor()
             ex.add_node(node)
             try:
-                while rclpy.ok() and not node.complete and not STOP.is_set():  # not spin(): EventsExecutor.spin() swallows exceptions
-                    ex.spin_once(timeout_sec=0.1)
+                segment_node.spin(ex, done=lambda: node.complete, stop=STOP)  # not ex.spin(): it swallows exceptions
                 if node.complete:
                     node.get_logger().info(f"run complete at tick {node.tick}")
                     node._publish_diagnostics()  # the final counts, for the launcher's summary

@@ -270,8 +270,7 @@ class SegmentNode(Node):
             got = self.buffer.get(n)
             if "shear" not in got or (self.has_rear and "rear" not in got) or (self.has_front and "front" not in got):
                 return
-            self.theta = float(osc.step(self.theta, got.get("rear"), got.get("front"), got["shear"], self.dt,
-                                        self.params))
+            self.theta = osc.step1(self.theta, got.get("rear"), got.get("front"), got["shear"], self.dt, self.params)
             self.tick = n + 1
             self.buffer.advance(self.tick)
             self.last_progress = time.monotonic()
@@ -280,8 +279,8 @@ class SegmentNode(Node):
     def _realtime_tick(self) -> None:
         if not self.running:  # the body has not started: hold the initial phase (as the reference does)
             return
-        self.theta = float(osc.step(self.theta, self.latest["rear"], self.latest["front"],
-                                    self.latest["shear"], self.dt, self.params))
+        self.theta = osc.step1(self.theta, self.latest["rear"], self.latest["front"], self.latest["shear"], self.dt,
+                               self.params)
         self.tick += 1
         self._publish()
 
@@ -329,7 +328,7 @@ class SegmentNode(Node):
             sec, nanosec = wire.stamp_of(self.tick * self.dt)
         else:
             sec, nanosec = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
-        length = float(osc.resting_length(self.theta, self.params))
+        length = osc.resting_length1(self.theta, self.params)
         self.pub.publish(self.encoder.encode(sec, nanosec, self.tick, self.theta, length))
         self.published += 1
 
@@ -364,11 +363,18 @@ def make_executor(kind: str):
     return rclpy.executors.SingleThreadedExecutor()
 
 
-def spin(executor) -> None:
-    """spin_once in a loop: in rclpy 7.1.6 EventsExecutor.spin() never returns and
-    swallows the exceptions raised in callbacks; spin_once re-raises them."""
-    while rclpy.ok() and not STOP.is_set():
+def spin(executor, done=None, stop: threading.Event | None = None) -> None:
+    """spin_once in a loop until `done()` or the stop event (Ctrl-C, SIGTERM) or the context
+    shuts down: in rclpy 7.1.6 EventsExecutor.spin() never returns and swallows the exceptions
+    raised in callbacks; spin_once re-raises them. rclpy.ok() takes a lock and cost 8 % of a
+    busy segment process when asked after every callback: it is asked every 64th."""
+    stop = stop or STOP
+    n = 0
+    while not stop.is_set() and not (done is not None and done()):
         executor.spin_once(timeout_sec=0.1)
+        n += 1
+        if n % 64 == 0 and not rclpy.ok():
+            return
 
 
 def _root_of_stall(nodes: list[SegmentNode], exc: Exception) -> Exception:

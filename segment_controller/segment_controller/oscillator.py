@@ -107,6 +107,36 @@ def step(theta, rear, front, shear, dt: float, p: OscillatorParams):
     return np.mod(theta + dt * phase_rate(theta, rear, front, shear, p), TWO_PI)
 
 
+def resting_length1(theta: float, p: OscillatorParams) -> float:
+    """`resting_length` of one phase in Python floats (the same operations, see `step1`)."""
+    if p.waveform == "cosine":
+        return p.L_bar * (1.0 + p.A * (math.cos(theta) - 1.0))
+    if theta % TWO_PI < math.pi:
+        return p.L_bar * (1.0 + p.A * (math.cos(2.0 * theta) - 1.0))
+    return p.L_bar
+
+
+def step1(theta: float, rear: float | None, front: float | None, shear: float, dt: float,
+          p: OscillatorParams) -> float:
+    """`step` for one oscillator in Python floats: the same operations in the same order as the
+    numpy form (math.sin is the C library's, as numpy's float64 sine is here; % is np.mod's floor
+    modulo). The node calls this once per tick, where numpy's per-call cost on scalars was most
+    of the arithmetic (3.5 us a step). The tests hold the two equal bit for bit."""
+    total = 0.0
+    if rear is not None:
+        total = total + math.sin(rear - theta)
+    if front is not None:
+        total = total + math.sin(front - theta)
+    if p.waveform == "cosine":
+        slope = -p.L_bar * p.A * math.sin(theta)
+    elif theta % TWO_PI < math.pi:
+        slope = -2.0 * p.L_bar * p.A * math.sin(2.0 * theta)
+    else:
+        slope = 0.0
+    rate = p.omega + p.epsilon * total + -p.sigma * shear * slope
+    return (theta + dt * rate) % TWO_PI
+
+
 def step_chain(theta: np.ndarray, shear: np.ndarray, dt: float, p: OscillatorParams) -> np.ndarray:
     """Step every oscillator of a chain (last axis) at once, as the nodes would one by one.
 
