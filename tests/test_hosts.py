@@ -134,14 +134,16 @@ def test_a_node_of_another_run_is_never_integrated_and_fails_naming_the_run(ros_
                    "--discovery-timeout", "12", "--log-dir", str(tmp_path / "old"), log=tmp_path / "old.log")
     try:
         _wait_for(old)
-        out = subprocess.run([EXE, "launch", *common, "--duration", "4", "--json", "--log-dir", str(tmp_path / "run")],
+        # 20 s of model time, several seconds of wall time at the default layout's rate: long enough for
+        # this run's plant to match the stray's writer and hear it (a 4 s run was over in under a second)
+        out = subprocess.run([EXE, "launch", *common, "--duration", "20", "--json", "--log-dir", str(tmp_path / "run")],
                              capture_output=True, text=True, timeout=180)
         assert out.returncode == 0, out.stderr
         stray.wait(timeout=60)
     finally:
         _reap(stray)
     graph = json.loads(out.stdout)
-    ref = reference.simulate(config.load("model_iii", {"segments": 6, "duration": 4.0}))
+    ref = reference.simulate(config.load("model_iii", {"segments": 6, "duration": 20.0}))
     np.testing.assert_allclose(graph["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
     old_id = RunSpec.load(old).run_id
     assert f"foreign, from run '{old_id}'" in (tmp_path / "run" / "plant.log").read_text()

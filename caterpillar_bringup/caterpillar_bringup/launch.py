@@ -717,7 +717,7 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
                              if span > 0 else float("nan"),
                              "nodes_per_process": spec.nodes_per_process,
                              "segment_processes": sum(1 for ch in children if ch.indices and ch.name != "plant"),
-                             "composed": len(children[0].indices) if children[0].name == "plant" else 0}
+                             "composed": next((len(ch.indices) for ch in children if ch.name == "plant"), 0)}
         recorders = [p for p in parts if p.kind == "recorder"]
         if recorders:
             summary["recording"] = str(recorders[0].path)
