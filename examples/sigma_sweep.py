@@ -28,8 +28,7 @@ with Run("model_ii", segments=N, duration=args.step * len(args.sigma), domain=ar
             step, lags = step + 1, []
             if step >= len(args.sigma):
                 break
-            for k in range(N - 1):  # every segment takes the next value at its next tick
-                run.set_parameters(k, sigma=args.sigma[step])
+            run.set_parameters(range(N - 1), sigma=args.sigma[step])  # each segment at its next tick
             # lockstep runs ahead of what follow() has yielded: the new value holds from the
             # graph's tick as of now on (printed, so that a reader sees how late it came)
             changed = run.tick

@@ -30,7 +30,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -324,11 +324,14 @@ class Run:
         return self._monitor
 
     # ------------------------------------------------------------------ steering
-    def set_parameters(self, node: str | int, timeout: float = 20.0, **values: Any) -> None:
+    def set_parameters(self, node: str | int | Iterable[str | int], timeout: float = 20.0, **values: Any) -> None:
         """Set live parameters of a node: a segment index or name (`omega`, `epsilon`,
-        `sigma`, `bump_phase`) or "plant" (`alpha`). Raises Refused with the node's reason."""
-        name = f"segment_{node}" if isinstance(node, int) else str(node)
-        self._steering().set_parameters(f"{NAMESPACE}/{name}", values, timeout)
+        `sigma`, `bump_phase`) or "plant" (`alpha`); or of several at once (e.g. `range(11)`:
+        the calls go out together, so that a fast lockstep run does not run on between them).
+        Raises Refused with the node's reason."""
+        nodes = [node] if isinstance(node, (int, str)) else list(node)
+        names = [f"{NAMESPACE}/" + (f"segment_{n}" if isinstance(n, int) else str(n)) for n in nodes]
+        self._steering().set_parameters(names, values, timeout)
 
     def set_grip(self, mass: int, alpha: float, timeout: float = 20.0) -> float:
         """Change one mass's alpha while running (the plant's set_grip); return the previous value."""
@@ -388,22 +391,26 @@ class _Steering:
                 raise LaunchError(f"{what}: no answer within {timeout:g} s")
             self.ex.spin_once(timeout_sec=0.05)
 
-    def set_parameters(self, node: str, values: Mapping[str, Any], timeout: float) -> None:
+    def set_parameters(self, nodes: list[str], values: Mapping[str, Any], timeout: float) -> None:
         from rclpy.parameter import Parameter
         from rclpy.parameter_client import AsyncParameterClient
 
         with self.lock:
-            client = self.clients.get(node)
-            if client is None:
-                client = self.clients[node] = AsyncParameterClient(self.node, node)
-            self._until(client.services_are_ready, timeout, f"parameters of {node}")
+            clients = []
+            for node in nodes:
+                if node not in self.clients:
+                    self.clients[node] = AsyncParameterClient(self.node, node)
+                clients.append(self.clients[node])
+            what = ", ".join(nodes)
+            self._until(lambda: all(c.services_are_ready() for c in clients), timeout, f"parameters of {what}")
             params = [Parameter(k, value=float(v) if isinstance(v, int) and not isinstance(v, bool) else v)
                       for k, v in values.items()]
-            fut = client.set_parameters(params)
-            self._until(fut.done, timeout, f"set parameters of {node}")
-            for p, r in zip(params, fut.result().results):
-                if not r.successful:
-                    raise Refused(f"{node} refused {p.name} = {p.value!r}: {r.reason}", r.reason)
+            futures = [c.set_parameters(params) for c in clients]
+            self._until(lambda: all(f.done() for f in futures), timeout, f"set parameters of {what}")
+            for node, fut in zip(nodes, futures):
+                for p, r in zip(params, fut.result().results):
+                    if not r.successful:
+                        raise Refused(f"{node} refused {p.name} = {p.value!r}: {r.reason}", r.reason)
 
     def set_grip(self, mass: int, alpha: float, timeout: float) -> float:
         from caterpillar_msgs.srv import SetGrip
