@@ -69,8 +69,10 @@ def test_lockstep_recording_holds_every_message(recorded_run):
 
 @pytest.mark.ros
 def test_a_recorder_frozen_for_a_second_still_holds_every_message(ros_domain, tmp_path):
-    """The lockstep graph does not wait for the recorder: the writers' history must cover
-    a recorder that falls behind (SIGSTOP for 1 s here, a starved process in real life)."""
+    """The lockstep graph does not wait for the recorder: the writers' history (1,000 samples)
+    must cover a recorder that falls behind (SIGSTOP here, a starved process in real life) for
+    up to 1,000 ticks: 0.4 s here, where N = 5 runs at about 1,300 ticks/s (a 1 s stop lost
+    about 40 messages a topic once the graph ran that fast)."""
     from tests.test_graph import wait_for_line
 
     bag = tmp_path / "run.mcap"
@@ -83,7 +85,7 @@ def test_a_recorder_frozen_for_a_second_still_holds_every_message(ros_domain, tm
                                  text=True).stdout.split()[0])
         time.sleep(0.3)
         os.kill(pid, signal.SIGSTOP)
-        time.sleep(1.0)  # a few hundred ticks go by
+        time.sleep(0.4)  # a few hundred ticks go by
         os.kill(pid, signal.SIGCONT)
         out, err = proc.communicate(timeout=180)
     finally:

@@ -226,13 +226,15 @@ def test_live_graph_is_decentralized_and_tunable(ros_domain, probe, tmp_path):
 
     from caterpillar_msgs.srv import SetGrip
 
-    proc = start_launch("--config", "model_ii", "--segments", "12", "--duration", "40", domain=ros_domain,
+    # 150 s of model time, about half a minute here: the run must outlast the checks below
+    proc = start_launch("--config", "model_ii", "--segments", "12", "--duration", "150", domain=ros_domain,
                         log_dir=tmp_path)
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")
         names = lambda: {(ns, n) for n, ns in probe.node.get_node_names_and_namespaces()}
-        probe.spin_until(lambda: {("/caterpillar", f"segment_{k}") for k in range(11)} <= names())
-        assert ("/caterpillar", "plant") in names()
+        # the segments share one participant and the plant has its own: the probe may learn of them apart
+        probe.spin_until(lambda: {("/caterpillar", f"segment_{k}") for k in range(11)} | {("/caterpillar", "plant")}
+                         <= names())
         K = 11
         for k in range(K):
             subs = {t for t, _ in probe.node.get_subscriber_names_and_types_by_node(f"segment_{k}", "/caterpillar")}
@@ -273,7 +275,7 @@ def test_live_graph_is_decentralized_and_tunable(ros_domain, probe, tmp_path):
         if proc.poll() is None:
             proc.kill()
     graph = json.loads(out)
-    ref = reference.simulate(config.load("model_ii", {"segments": 12, "duration": 40.0}))
+    ref = reference.simulate(config.load("model_ii", {"segments": 12, "duration": 150.0}))
     # sigma changed mid-run on one node: the run departs from the reference
     assert np.max(np.abs(np.array(graph["final_phases"]) - ref.final_theta[0])) > 1e-6
 
