@@ -16,7 +16,6 @@ segment's (3: an input timed out, 6: mixed inputs), 2 for a bad parameter.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from rclpy.executors import ExternalShutdownException
@@ -55,10 +54,7 @@ def main(args=None) -> None:
             try:
                 segment_node.spin(ex, done=lambda: plant is not None and plant.complete)
                 if plant and plant.complete:
-                    plant.get_logger().info(f"run complete at tick {plant.tick}")
-                    plant._publish_diagnostics()
-                    plant.flush()
-                    print("published " + json.dumps(dict(plant.published)), file=sys.stderr, flush=True)
+                    plant.finish()
             except plant_node.PlantFailure as exc:
                 plant.get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)
@@ -70,7 +66,7 @@ def main(args=None) -> None:
                 code = segment_node.EXIT_TIMEOUT if isinstance(exc, segment_node.InputTimeout) else segment_node.EXIT_MIXED
             finally:
                 for node in segments:
-                    print("published " + json.dumps({node.pub.topic_name: node.published}), file=sys.stderr, flush=True)
+                    node.finish()
                     node.destroy_node()
                 if plant:
                     plant.destroy_node()

@@ -33,6 +33,7 @@ import yaml
 from . import analysis, reference
 from .config import ModelConfig
 from .runfile import NAMESPACE, Discovery, Part, RunSpec, all_parts, segment_name
+from segment_controller.wire import decode_body_state_head  # pure Python, no rclpy
 # Measured here: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, 23 segment processes
 # (25 participants with the plant and the launcher) discover each other, 47 do not
 # (some pairs never match); SUBNET discovery has no such limit.
@@ -283,8 +284,6 @@ class Monitor:
         return self._last
 
     def _on_state_bytes(self, data: bytes) -> None:
-        from segment_controller.wire import decode_body_state_head
-
         head = decode_body_state_head(data)
         if head is None or head.run_id != self.run_id or (self.n_masses and (head.n_position != self.n_masses
                                                                              or head.n_phase != self.n_masses - 1)):

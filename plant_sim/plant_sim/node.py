@@ -246,6 +246,17 @@ class PlantNode(Node):
             missing.append(f"/diagnostics (a ready monitor: {len(self.ready_monitors)} of {self.expect_monitors})")
         return missing
 
+    def finish(self) -> None:
+        """At the end of a complete run: the final status (the launcher's summary reads it), the
+        outputs flushed, and the counts on stderr (what was published; what was refused)."""
+        self.get_logger().info(f"run complete at tick {self.tick}")
+        self._publish_diagnostics()
+        self.flush()
+        print("published " + json.dumps(dict(self.published)), file=sys.stderr, flush=True)
+        if self.drops.total or self.refused_grips:
+            print("dropped " + json.dumps({"/caterpillar/plant": self.drops.by_topic,
+                                           "refused_set_grip": self.refused_grips}), file=sys.stderr, flush=True)
+
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         """Monitors of this run say "ready" here once their readers have matched this node's writers."""
         if self.ready:
@@ -590,14 +601,7 @@ def main(args=None) -> None:
             try:
                 segment_node.spin(ex, done=lambda: node.complete, stop=STOP)  # not ex.spin(): it swallows exceptions
                 if node.complete:
-                    node.get_logger().info(f"run complete at tick {node.tick}")
-                    node._publish_diagnostics()  # the final counts, for the launcher's summary
-                    node.flush()
-                    print("published " + json.dumps(dict(node.published)), file=sys.stderr, flush=True)
-                    if node.drops.total or node.refused_grips:
-                        print("dropped " + json.dumps({"/caterpillar/plant": node.drops.by_topic,
-                                                       "refused_set_grip": node.refused_grips}),
-                              file=sys.stderr, flush=True)
+                    node.finish()
             except PlantFailure as exc:
                 node.get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)

@@ -322,6 +322,15 @@ class SegmentNode(Node):
         runs = ", ".join(repr(r) for r in sorted(self.drops.foreign_runs))
         return f"; it heard (and dropped) messages of run {runs}, this node is of run {self.run_id!r} (an old or another run file?)"
 
+    def finish(self) -> None:
+        """At the end of its process: the counts on stderr (what it published; what it refused, also
+        on /diagnostics), which the launcher and the tests read."""
+        print("published " + json.dumps({self.pub.topic_name: self.published}), file=sys.stderr, flush=True)
+        if self.drops.total:
+            self._publish_diagnostics()
+            print("dropped " + json.dumps({self.get_fully_qualified_name(): self.drops.by_topic}),
+                  file=sys.stderr, flush=True)
+
     def _publish(self) -> None:
         """This tick's SegmentPhase (frame "body", stamped with the tick's time), as CDR bytes."""
         if self.mode == "lockstep":
@@ -414,11 +423,7 @@ def run_nodes(node_factories, args=None, executor: str = "events") -> int:
                 return EXIT_TIMEOUT if isinstance(exc, InputTimeout) else EXIT_MIXED
             finally:
                 for node in nodes:
-                    print("published " + json.dumps({node.pub.topic_name: node.published}), file=sys.stderr, flush=True)
-                    if node.drops.total:
-                        node._publish_diagnostics()
-                        print("dropped " + json.dumps({node.get_fully_qualified_name(): node.drops.by_topic}),
-                              file=sys.stderr, flush=True)
+                    node.finish()
                     node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
