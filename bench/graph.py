@@ -8,8 +8,11 @@ Measures, side by side on this machine:
     12, 24, 48, 96 masses, with the CPU each kind of process spends per tick (plant,
     segment processes, the launcher's monitor), and the start-up (launch to the
     first tick);
-  * the same with one process per segment (the literal layout) for N = 4, 12;
-  * N = 12 with each executor (rclpy.experimental.EventsExecutor, SingleThreadedExecutor);
+  * the same with one process per segment (the literal layout) for N = 4, 12, and with
+    every segment node in the plant's process (--compose) for N = 4, 12, 24, 48;
+  * N = 12 with each other executor (rclpy.experimental.EventsExecutor,
+    SingleThreadedExecutor; the default is segment_controller.executor.WaitSetExecutor),
+    and real time at N = 48 with EventsExecutor;
   * real time at 100 Hz (missed ticks, jitter p99) for N = 12, 48 and upwards, and at
     500 Hz for N = 12; the highest N that holds 100 Hz (under 0.1 % missed, p99 under 2 ms).
 Prints a table, then one JSON object as the last line.
@@ -28,6 +31,7 @@ import time
 from pathlib import Path
 
 from caterpillar_bringup import config, launch
+from segment_controller import DEFAULT_EXECUTOR, EXECUTORS
 
 PINGPONG = r"""
 import sys, time, rclpy
@@ -148,6 +152,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="4,12,24,48,96", help="N values (masses), default layout, lockstep")
     ap.add_argument("--literal-sizes", default="4,12", help="N values with one process per segment")
+    ap.add_argument("--composed-sizes", default="4,12,24,48", help="N values with the segments in the plant's process")
     ap.add_argument("--realtime-sizes", default="12,24,36,48,96",
                     help="N values at 100 Hz (in order; it stops after the first that misses)")
     ap.add_argument("--duration", type=float, default=20.0,
@@ -184,18 +189,25 @@ def main() -> None:
             r.pop("summary")
             res["lockstep_literal"][n] = r
             line("lockstep literal", n, r)
-        for ex in ("events", "single"):
+        res["lockstep_composed"] = {}
+        for n in [int(v) for v in args.composed_sizes.split(",") if v]:
+            r = graph(n, args.duration, d + 5, compose=True)
+            r.pop("summary")
+            res["lockstep_composed"][n] = r
+            line("lockstep compose", n, r)
+        for ex in [e for e in EXECUTORS if e != DEFAULT_EXECUTOR]:
             r = graph(12, args.duration, d + 3, executor=ex)
             res["executors_n12"][ex] = r["ticks_per_s"]
             print(f"lockstep N=12, {ex:6s} executor        {r['ticks_per_s']:8.0f} ticks/s")
 
-    def realtime(n: int, hz: int) -> dict:
+    def realtime(n: int, hz: int, **kw) -> dict:
         cfg = config.load("model_ii", {"segments": n, "duration": args.realtime_duration, "control_dt": 1.0 / hz})
-        rt = launch.run(cfg, domain=d + 4, realtime=True)["realtime"] or {}
+        rt = launch.run(cfg, domain=d + 4, realtime=True, **kw)["realtime"] or {}
         expected = round(args.realtime_duration * hz)
         out = {"missed_fraction": rt.get("missed", expected) / expected, "jitter_p99_ms": rt.get("jitter_p99_ms"),
                "jitter_p50_ms": rt.get("jitter_p50_ms"), "missed": rt.get("missed"), "ticks": rt.get("ticks")}
-        print(f"realtime N={n:3d} at {hz:3d} Hz     jitter p50 {out['jitter_p50_ms'] or float('nan'):.2f} ms, "
+        label = f" ({kw['executor']})" if kw else ""
+        print(f"realtime N={n:3d} at {hz:3d} Hz{label}     jitter p50 {out['jitter_p50_ms'] or float('nan'):.2f} ms, "
               f"p99 {out['jitter_p99_ms'] or float('nan'):.2f} ms, {out['missed']} of {expected} ticks missed "
               f"({out['missed_fraction']:.2%})")
         return out
@@ -208,6 +220,8 @@ def main() -> None:
         elif n > 48:
             break
     res["realtime_n12_500hz"] = realtime(12, 500)
+    res["realtime_n48_100hz_executors"] = {ex: realtime(48, 100, executor=ex) for ex in EXECUTORS
+                                           if ex not in (DEFAULT_EXECUTOR, "single")}
     n12 = res["lockstep"].get(12, {}).get("ticks_per_s")
     if n12:
         res["ratio_n12"] = n12 / rate

@@ -105,9 +105,10 @@ def test_leaving_the_block_by_an_exception_stops_everything(ros_domain, tmp_path
     assert subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True).returncode == 1
 
 
-def test_a_failed_run_raises_what_the_cli_prints(ros_domain, tmp_path):
+@pytest.mark.parametrize("compose", [False, True])  # composed, the plant's timeout on segment 1 is its symptom
+def test_a_failed_run_raises_what_the_cli_prints(compose, ros_domain, tmp_path):
     run = api.Run("model_ii", segments=5, duration=5, domain=ros_domain, log_dir=tmp_path, input_timeout=2,
-                  startup_timeout=3, remaps=["segment_1:front/phase:=/nowhere/phase"])
+                  startup_timeout=3, remaps=["segment_1:front/phase:=/nowhere/phase"], compose=compose)
     with pytest.raises(api.InputMissing) as err:
         with run:
             run.wait(timeout=120)

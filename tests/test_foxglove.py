@@ -157,8 +157,10 @@ def test_a_client_gets_every_topic_raw_with_the_recorders_schema_and_the_runs_ti
         raw, ref = states[msg.tick]
         assert payload == raw
         assert list(msg.position) == list(ref.position) and list(msg.phase) == list(ref.phase)
-        # log time is the run's simulated time (/clock), not the wall clock
-        assert abs(log_time - msg.tick * 10_000_000) <= 200_000_000, (log_time, msg.tick)
+        # log time is the run's simulated time, not the wall clock: the state's own stamp, its tick's
+        # time (not the latest /clock the bridge heard, which may be ahead of a state that came late)
+        assert log_time == msg.tick * 10_000_000 == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, (
+            log_time, msg.tick)
     phases = bag_messages(bag, "/caterpillar/segment_1/phase")
     decode_phase = ros2_decoder(phase_ch)
     for _, payload in client.of(2):

@@ -65,6 +65,10 @@ def test_lockstep_graph_equals_the_reference_integrator(model, segments, duratio
     (["--nodes-per-process", "1"], 11, 0),  # the literal layout: a process per segment
     (["--nodes-per-process", "4"], 3, 0),
     (["--compose", "--nodes-per-process", "6"], 1, 6),  # the plant's process hosts segments 0-5
+    ([], 0, 11),  # the default here (2 cores, N = 12, lockstep): all in the plant's process
+    (["--no-compose"], 1, 0),  # the default's processes, not composed: the plant's and one of 11 segments
+    (["--executor", "events"], 0, 11),  # the executors that are not the default, each in some layout
+    (["--executor", "single", "--nodes-per-process", "4"], 3, 0),
 ])
 def test_every_layout_equals_the_reference_and_keeps_one_node_per_segment(layout, processes, composed, ros_domain,
                                                                          tmp_path):
@@ -90,6 +94,32 @@ def test_the_default_layout_follows_the_cores_and_stays_literal_where_a_process_
     assert layout(11, cores=4) == 4 and layout(47, cores=4) == 16
     assert layout(11, cores=1) == 11 and layout(3, cores=64) == 1
     assert layout(11, cores=2, literal=True) == 1  # hosts, respawn: a process per segment
+
+
+def test_the_default_layout_composes_small_lockstep_runs_on_one_host_only():
+    from caterpillar_bringup import config
+    from caterpillar_bringup.launch import COMPOSE_MAX_SEGMENTS, default_compose, describe
+
+    assert default_compose(12, realtime=False, literal=False)
+    assert not default_compose(COMPOSE_MAX_SEGMENTS + 1, realtime=False, literal=False)  # one core is too few
+    assert not default_compose(12, realtime=True, literal=False)  # the plant's timer keeps its own thread
+    assert not default_compose(12, realtime=False, literal=True)  # across hosts, respawn: a process per segment
+    cfg = config.load("model_ii", {"segments": 12})
+    assert describe(cfg).compose and not describe(cfg, compose=False).compose
+    assert not describe(cfg, nodes_per_process=1).compose  # a layout given is not composed unless asked
+    assert not describe(cfg, respawn=True).compose and not describe(cfg, realtime=True).compose
+
+
+def test_json_output_is_the_json_alone_whatever_native_code_writes_to_stdout():
+    """Fast DDS logs its errors to fd 1 (a refused TLS handshake once came before a `topics --json`
+    table): with --json the CLI points fd 1 at stderr and keeps the real stdout for the JSON."""
+    code = ("import os, json\nfrom caterpillar_bringup import cli\nwith cli.json_stdout_only():\n"
+            "    os.write(1, b'native noise\\n')\n    print(json.dumps({'a': 1}))\n"
+            "os.write(1, b'fd 1 is stdout again\\n')\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines() == ['{"a": 1}', "fd 1 is stdout again"], (p.stdout, p.stderr)
+    assert "native noise" in p.stderr
 
 
 def test_cli_launch_and_simulate_agree_on_the_done_when_run(ros_domain, tmp_path):
@@ -232,13 +262,18 @@ def test_live_graph_is_decentralized_and_tunable(ros_domain, probe, tmp_path):
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")
         names = lambda: {(ns, n) for n, ns in probe.node.get_node_names_and_namespaces()}
-        # the segments share one participant and the plant has its own: the probe may learn of them apart
+        # the probe learns of the nodes (ROS's node info) apart from their endpoints (DDS discovery)
         probe.spin_until(lambda: {("/caterpillar", f"segment_{k}") for k in range(11)} | {("/caterpillar", "plant")}
                          <= names())
         K = 11
+        by_node = probe.node.get_publisher_names_and_types_by_node
+        probe.spin_until(lambda: all(any(t == f"/caterpillar/segment_{k}/phase" for t, _ in by_node(
+            f"segment_{k}", "/caterpillar")) for k in range(K)), 30)
+        probe.spin_until(lambda: all(len(probe.node.get_subscriber_names_and_types_by_node(
+            f"segment_{k}", "/caterpillar")) >= (2 if k in (0, K - 1) else 3) for k in range(K)), 30)
         for k in range(K):
             subs = {t for t, _ in probe.node.get_subscriber_names_and_types_by_node(f"segment_{k}", "/caterpillar")}
-            pubs = {t for t, _ in probe.node.get_publisher_names_and_types_by_node(f"segment_{k}", "/caterpillar")}
+            pubs = {t for t, _ in by_node(f"segment_{k}", "/caterpillar")}
             expect_subs = {f"/caterpillar/segment_{k}/shear"}
             if k > 0:
                 expect_subs.add(f"/caterpillar/segment_{k - 1}/phase")

@@ -79,6 +79,19 @@ def test_the_tick_buffer_holds_a_bounded_window_whatever_arrives():
     assert len(buf) == 0
 
 
+def test_the_window_takes_a_resumed_nodes_whole_backlog():
+    """A respawned segment resumes where the launcher last saw the body, maybe hundreds of ticks
+    behind its neighbours, and gets their writers' whole transient-local history at once: all of
+    it must fit the window, or the far end is refused once, never sent again, and the run stalls."""
+    from segment_controller.node import EXCHANGE_QOS, INPUT_QOS
+
+    assert inputs.WINDOW >= max(EXCHANGE_QOS.depth, INPUT_QOS.depth)
+    buf = inputs.TickBuffer()
+    buf.advance(363)  # the CI case: resumed at tick 363, its neighbours 173 ticks on
+    backlog = [buf.put(363 + i, "rear", 0.5) for i in range(EXCHANGE_QOS.depth)]
+    assert backlog == [None] * EXCHANGE_QOS.depth
+
+
 def test_drops_are_bounded_whatever_run_ids_arrive():
     d = inputs.Drops()
     for i in range(10_000):
@@ -88,6 +101,16 @@ def test_drops_are_bounded_whatever_run_ids_arrive():
 
 
 # --------------------------------------------------------------------------- the robot: clamped commands
+
+
+def test_the_graph_check_covers_every_topic_once_per_round_of_shares():
+    topics = [f"/t{i}" for i in range(101)]
+    w = inputs.PublisherWatch(topics)
+    seen = [w.share(20) for _ in range(20)]
+    assert all(len(s) == 6 for s in seen)  # 101 topics in 20 shares: 6 each, no burst
+    assert set(sum(seen, [])) == set(topics)
+    assert inputs.PublisherWatch([]).share(20) == []
+    assert inputs.PublisherWatch(["/a"]).share(20) == ["/a"]
 
 
 def test_commands_beyond_the_range_or_faster_than_the_motors_are_clamped_and_counted():
@@ -407,7 +430,8 @@ def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_ever
     from tests.test_graph import wait_for_line
 
     rng = random.Random(21)
-    proc = _launch("--config", "model_ii", "--segments", "5", "--duration", "40", domain=ros_domain, log_dir=tmp_path)
+    # 150 s of model time: about 10 s of wall time at 1,500 ticks/s, long enough for the campaign
+    proc = _launch("--config", "model_ii", "--segments", "5", "--duration", "150", domain=ros_domain, log_dir=tmp_path)
     fz = Fuzzer(ros_domain)
     try:
         run_id = fz.run_id = _run_id(tmp_path)
@@ -417,7 +441,7 @@ def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_ever
         malformed(fz, rng, run_id, 40, sent)
         grips = bad_grips(fz, rng, 12, 5)
         states = garbage_states_and_diagnostics(fz, rng, 30)
-        assert fz.tick < 3500, "the run nearly ended before the campaign did: lengthen it"
+        assert fz.tick < 13_500, "the run nearly ended before the campaign did: lengthen it"
         out, err = proc.communicate(timeout=240)
     finally:
         fz.close()
@@ -425,7 +449,7 @@ def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_ever
             proc.kill()
     assert proc.returncode == 0, err
     summary = json.loads(out)
-    ref = reference.simulate(config.load("model_ii", {"segments": 5, "duration": 40.0}))
+    ref = reference.simulate(config.load("model_ii", {"segments": 5, "duration": 150.0}))
     np.testing.assert_allclose(summary["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(summary["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
     _check_counts(tmp_path, summary, sent)
@@ -514,21 +538,45 @@ def test_realtime_campaign_the_run_survives_and_counts_every_message(ros_domain,
 @pytest.mark.ros
 def test_two_runs_on_one_domain_keep_apart_and_both_equal_the_reference(ros_domain, tmp_path):
     """Every topic then has two publishers, and each run's messages are the other's foreign ones:
-    reported, counted, never integrated, and no failure."""
+    reported, counted, never integrated, and no failure.
+
+    The runs must meet: composed, an 8 s run of N = 4 ticks through in half a second, and two
+    launched a second apart, or at once on a loaded machine, missed each other (CI, three times).
+    So each run is started as two parts of its run file: both plants first (a probe sees both
+    on /clock), then run a's segments, and run b's once a is ticking, so that b's plant waits
+    while all of a's run goes by. The runs stay short: the guarantee holds while the other run
+    sends fewer samples per topic than a reader keeps (1,000; 800 ticks here). A longer run
+    flooding one that is starting pushes its own samples out and stops it on an input timeout
+    that names the other run (README, "Two runs on one domain")."""
     from caterpillar_bringup import config, reference
 
-    args = ("--config", "model_ii", "--segments", "4", "--duration", "8")
-    a = _launch(*args, domain=ros_domain, log_dir=tmp_path / "a")
-    time.sleep(1.0)
-    b = _launch(*args, "--seed", "1", domain=ros_domain, log_dir=tmp_path / "b")
-    outs = []
+    from tests.test_graph import Probe, wait_for_line
+
+    procs, outs = [], []
+
+    def part(run: str, *args, log: str):
+        cmd = [EXE, "launch", "--run-file", str(tmp_path / run / "run.yaml"), "--log-dir", str(tmp_path / run / log),
+               "--json", *args]
+        procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        return procs[-1]
+
+    probe = Probe(ros_domain)
     try:
-        for proc in (a, b):
+        plants = [part(run, "--config", "model_ii", "--segments", "4", "--duration", "8", "--seed", seed,
+                       "--domain", str(ros_domain), "--part", "plant", "--part", "monitor", log="plant")
+                  for run, seed in (("a", "0"), ("b", "1"))]
+        probe.spin_until(lambda: probe.node.count_publishers("/clock") == 2, 90)
+        part("a", "--part", "segments=0-2", log="segments")
+        wait_for_line(tmp_path / "a" / "plant" / "plant.log", "graph complete", 90)
+        part("b", "--part", "segments=0-2", log="segments")
+        for proc in procs:
             out, err = proc.communicate(timeout=240)
             assert proc.returncode == 0, err
-            outs.append(json.loads(out))
+            if proc in plants:
+                outs.append(json.loads(out))
     finally:
-        for proc in (a, b):
+        probe.close()
+        for proc in procs:
             if proc.poll() is None:
                 proc.kill()
     for seed, summary in zip((0, 1), outs):
@@ -537,4 +585,56 @@ def test_two_runs_on_one_domain_keep_apart_and_both_equal_the_reference(ros_doma
         np.testing.assert_allclose(summary["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
     foreign = [sum(r.get("foreign", 0) for r in s["inputs"]["dropped"].values()) for s in outs]
     assert max(foreign) > 0, [s["inputs"] for s in outs]  # they heard each other, and refused it
-    assert "has 2 publishers" in (tmp_path / "b" / "plant.log").read_text()
+    logs = [(tmp_path / run / "plant" / "plant.log").read_text() for run in "ab"]
+    assert any("has 2 publishers" in log for log in logs)  # a graph check saw the other run's nodes
+
+
+def test_the_graph_check_rests_while_the_node_list_stays_the_same():
+    """Each publisher count walks the whole graph: a round of the topics runs when the node list
+    changed (and for SETTLE_S after, while the new nodes' publishers are discovered), else every
+    RECHECK_S."""
+    topics = [f"/t{i}" for i in range(10)]
+    w = inputs.PublisherWatch(topics)
+    a, b = [("plant", "/c")], [("plant", "/c"), ("segment_0", "/c")]
+    assert set(w.share(2, a, 0.0) + w.share(2, a, 0.05)) == set(topics)  # a first round
+    assert w.share(2, a, 0.1) != []  # within SETTLE_S of the first list: it goes on
+    for t in (0.15, 3.1, 3.15):
+        w.share(2, a, t)  # the round that ends past SETTLE_S settles it
+    assert [w.share(2, a, 3.2 + 0.05 * i) for i in range(20)] == [[]] * 20  # at rest
+    assert w.share(2, b, 4.5) != []  # a node came: a round at once
+    rest = [w.share(2, b, 8.0 + 0.05 * i) for i in range(4)]
+    assert rest[-1] == [] and any(rest)  # past SETTLE_S of the change: one more round, then rest
+    assert w.share(2, b, 8.2 + w.RECHECK_S) != []  # and again RECHECK_S later
+    assert inputs.PublisherWatch(topics).share(2) != []  # without a node list: every call, as before
+
+
+def test_a_publisher_whose_node_is_not_yet_known_is_named_once_its_node_info_arrives():
+    """rmw discovers a DDS writer a moment before its ROS node's name, which travels on its own
+    topic (a CI run failed naming "_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_" for the fuzzer):
+    a node about to fail asks again for a bounded time, and one never named is said to be so."""
+    from types import SimpleNamespace
+
+    from segment_controller.node import UNKNOWN_NODE, publisher_names
+
+    def info(name, ns):
+        return SimpleNamespace(node_name=name, node_namespace=ns)
+
+    class Graph:  # what rclpy's Node.get_publishers_info_by_topic gives, as rmw's thread learns more
+        def __init__(self, answers):
+            self.answers, self.asked = answers, 0
+
+        def get_publishers_info_by_topic(self, topic):
+            self.asked += 1
+            return self.answers[min(self.asked, len(self.answers)) - 1]
+
+    own = info("segment_1", "/caterpillar")
+    later = Graph([[own, info(UNKNOWN_NODE, "_NODE_NAMESPACE_UNKNOWN_")]] * 3 + [[own, info("fuzzer", "/")]])
+    assert publisher_names(later, "/t", wait=5.0) == ["/caterpillar/segment_1", "/fuzzer"]
+    assert later.asked == 4
+    never = Graph([[own, info(UNKNOWN_NODE, "_NODE_NAMESPACE_UNKNOWN_")]])
+    t0 = time.monotonic()
+    names = publisher_names(never, "/t", wait=0.3)
+    assert 0.3 <= time.monotonic() - t0 < 2.0 and names[0] == "/caterpillar/segment_1"
+    assert "not reached" in names[1] and "UNKNOWN" not in names[1]
+    once = Graph([[own, info(UNKNOWN_NODE, "x")]])
+    assert len(publisher_names(once, "/t")) == 2 and once.asked == 1  # no wait: asks once

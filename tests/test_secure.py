@@ -201,7 +201,9 @@ def test_a_secure_run_on_three_hosts_equals_the_reference_and_outsiders_get_noth
             out, err = p.communicate(timeout=60)
             seen[name] = (p.returncode, out, err)
 
-    cfg, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 6, 20.0, 4, secure=certs, faults=outsiders,
+    # 60 s of model time: the run must outlast the members' tools on host 3 (the echo waits up to 15 s
+    # for TLS discovery); 20 s ran out first once the graph got faster
+    cfg, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 6, 60.0, 4, secure=certs, faults=outsiders,
                           layout=lambda spec: nethosts.place(spec, 3, None) + [[]])
     ref = reference.simulate(cfg)
     np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)

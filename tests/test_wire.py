@@ -137,3 +137,48 @@ def test_a_body_states_head_is_read_past_its_arrays(n):
             except Exception:
                 whole = False
             assert (wire.decode_body_state_head(raw[:cut]) is not None) == whole, cut
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 12, 49])
+def test_a_body_state_packed_by_the_plant_is_what_rclpy_reads(n):
+    """The plant publishes BodyState bytes of wire.BodyStateEncoder: rclpy must read them back as the
+    message built field by field (arrays of N, N - 1 and no elements, every frame and run id length)."""
+    import numpy as np
+    from caterpillar_msgs.msg import BodyState
+
+    rng = random.Random(100 + n)
+    for _ in range(50):
+        v = values(rng)
+        arrays = [np.array([real(rng) for _ in range(rng.choice([0, n, n - 1]))]) for _ in wire.BODY_STATE_ARRAYS]
+        sec, nanosec = rng.randrange(2**31), rng.randrange(10**9)
+        raw = wire.BodyStateEncoder(v["frame_id"], v["run_id"]).encode(sec, nanosec, v["tick"], arrays)
+        msg = BodyState(tick=v["tick"], run_id=v["run_id"],
+                        **{f: a.tolist() for f, a in zip(wire.BODY_STATE_ARRAYS, arrays)})
+        msg.header.frame_id = v["frame_id"]
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        assert deserialize_message(raw, BodyState) == msg
+        assert wire.decode_body_state_head(raw) == (v["tick"], len(arrays[0]), len(arrays[7]), v["run_id"])
+    assert tuple(BodyState.get_fields_and_field_types())[2:10] == wire.BODY_STATE_ARRAYS  # the order in the .msg
+
+
+def test_a_header_stamp_is_read_from_the_bytes_of_any_stamped_message():
+    """The Foxglove bridge logs a lockstep body state at its own stamp: the bytes rclpy wrote for
+    messages that begin with a std_msgs/Header, big- and little-endian, and what is not such a message."""
+    from caterpillar_msgs.msg import BodyState
+
+    rng = random.Random(7)
+    for cls in (BodyState, SegmentPhase, SegmentShear):
+        for _ in range(50):
+            msg = cls()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = rng.randrange(2**31), rng.randrange(10**9)
+            msg.header.frame_id = "x" * rng.randrange(0, 20)
+            raw = serialize_message(msg)
+            want = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            assert wire.header_stamp_ns(raw) == want
+            big = b"\x00\x00\x00\x00" + msg.header.stamp.sec.to_bytes(4, "big") + \
+                msg.header.stamp.nanosec.to_bytes(4, "big") + raw[12:]
+            assert wire.header_stamp_ns(big) == want
+    for junk in (b"", b"\x00\x01", b"\x00\x01\x00\x00" + b"\x01" * 7, b"\x07\x07" + b"\x00" * 20,
+                 b"\x00\x01\x00\x00" + (1).to_bytes(4, "little") + (10**9).to_bytes(4, "little") + b"\x00" * 4,
+                 b"\x00\x01\x00\x00" + (-1).to_bytes(4, "little", signed=True) + b"\x00" * 8):
+        assert wire.header_stamp_ns(junk) is None, junk

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
+from segment_controller import DEFAULT_EXECUTOR
 
 from . import config as _config
 from . import launch as _launch
@@ -80,11 +81,11 @@ class Run:
                  duration: float | None = None, seed: int | None = None, set: Mapping[str, Any] | None = None,
                  segment_params: Mapping[int, Mapping[str, Any]] | None = None, realtime: bool = False,
                  domain: int | None = None, record: str | Path | None = None, remaps: Sequence[str] = (),
-                 respawn: bool = False, nodes_per_process: int | None = None, compose: bool = False,
+                 respawn: bool = False, nodes_per_process: int | None = None, compose: bool | None = None,
                  input_timeout: float = 10.0,
                  startup_timeout: float = 60.0, discovery_timeout: float | None = None, subnet: bool = False,
                  discovery_server: str = "", hardware: str | None = None, calibration: str | None = None,
-                 reconnect: float = 0.0, executor: str = "events", parts: Sequence[str | Part] | None = None,
+                 reconnect: float = 0.0, executor: str = DEFAULT_EXECUTOR, parts: Sequence[str | Part] | None = None,
                  run_file: str | Path | None = None, log_dir: str | Path | None = None,
                  hosts: int | None = None, loss: float = 0.0, progress: bool = False,
                  foxglove: int | None = None, secure: str | Path | None = None, tls_name: str | None = None) -> None:

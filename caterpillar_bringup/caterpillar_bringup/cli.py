@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Sequence
+
+from segment_controller import DEFAULT_EXECUTOR, EXECUTORS
 
 from . import analysis, config, reference
 
@@ -414,8 +418,10 @@ def cmd_emulate_robot(args: argparse.Namespace) -> int:
                     angle_max=2 * cfg.A * cfg.L_bar / radius)  # L from L_bar down to L_bar (1 - 2A)
     import signal
 
+    from segment_controller import signals
+
     emu = RobotEmulator(RobotSpec(**spec), link=args.link)
-    signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())  # like Ctrl-C: close the pty, remove the link
+    signals.stop_on(emu._stop, (signal.SIGTERM,))  # like Ctrl-C: close the pty, remove the link
     print(emu.port, flush=True)
     via = f" (-> {emu.pty})" if args.link else ""
     grip = " ".join(f"{a:g}" for a in emu.body.alpha[0])
@@ -512,13 +518,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="host K segment nodes per process (1: one process per segment, the literal layout); "
                         "default: one process per segment across hosts or with --respawn, else the segments "
                         "share (cores - 1) processes")
-    p.add_argument("--compose", action="store_true",
-                   help="the plant's process also hosts the first process's worth of segment nodes "
-                        "(ROS 2 manual composition; slower on 2 cores, see README)")
+    p.add_argument("--compose", action=argparse.BooleanOptionalAction, default=None,
+                   help="the plant's process also hosts the first process's worth of segment nodes (ROS 2 "
+                        "manual composition); default: composed in lockstep on one host up to N = 96 in the "
+                        "default layout (faster there, see README), not otherwise")
     p.add_argument("--input-timeout", type=float, default=10.0, help="seconds a lockstep node waits for an input")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="seconds the graph may take to discover itself and make its first ticks")
-    p.add_argument("--executor", choices=("events", "single"), default="events", help="rclpy executor of the nodes")
+    p.add_argument("--executor", choices=EXECUTORS, default=DEFAULT_EXECUTOR,
+                   help="rclpy executor of the node processes (waitset: segment_controller.executor, timers first; "
+                        "see README)")
     p.add_argument("--log-dir", help="folder for the params file and the nodes' logs (default: a temp folder)")
     p.add_argument("--subnet", action="store_true", help="discover beyond localhost")
     p.add_argument("--record", metavar="PATH.mcap", help="record the run to MCAP (rosbag2 layout)")
@@ -700,10 +709,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@contextlib.contextmanager
+def json_stdout_only():
+    """With --json, standard output is the JSON alone. Native code writes to fd 1 directly (Fast
+    DDS logs its errors there: a refused TLS handshake put a line before a `topics --json`
+    table), so while the command runs fd 1 is a copy of stderr and sys.stdout writes to the
+    real stdout; both are put back after. A caller that redirected sys.stdout (the fuzz
+    campaign runs the CLI in its own process) keeps what it set up."""
+    if sys.__stdout__ is None or sys.stdout is not sys.__stdout__:
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(1)
+    real = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)
+    sys.stdout = real
+    try:
+        yield
+    finally:
+        real.flush()
+        sys.stdout = sys.__stdout__
+        os.dup2(saved, 1)
+        os.close(saved)
+        real.close()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with json_stdout_only() if getattr(args, "json", False) else contextlib.nullcontext():
+            return args.func(args)
     except _user_errors() as exc:
         print(f"caterpillar {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -17,8 +17,33 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from rclpy.executors import ExternalShutdownException
+
+
+LAST_PHASE_GRACE = 2.0  # s the hosted segments get, once the plant is done, to answer its last shears
+
+
+class _Done:
+    """When the process is done: the plant's run is complete and, in lockstep, every hosted
+    segment has answered the plant's last shears (its phase of the tick after the plant's
+    last, as a segment in a process of its own does before the launcher stops it), or
+    LAST_PHASE_GRACE seconds have passed. Without the wait a composed run would end
+    without those last phases (a recording of it would hold one phase a segment fewer)."""
+
+    def __init__(self, plant, segments) -> None:
+        self.plant, self.segments, self.since = plant, segments, None
+
+    def __call__(self) -> bool:
+        plant = self.plant
+        if plant is None or not plant.complete:
+            return False
+        if plant.mode != "lockstep":
+            return True
+        if self.since is None:
+            self.since = time.monotonic()
+        return all(s.tick > plant.tick for s in self.segments) or time.monotonic() - self.since > LAST_PHASE_GRACE
 
 
 def main(args=None) -> None:
@@ -32,13 +57,13 @@ def main(args=None) -> None:
     ap = argparse.ArgumentParser(prog="container", description=__doc__.splitlines()[0])
     ap.add_argument("--plant", action="store_true", help="host the plant node too")
     ap.add_argument("--index", default="", help="the segment indices to host, a comma list")
-    ap.add_argument("--executor", choices=("events", "single"), default="events")
+    ap.add_argument("--executor", choices=segment_node.EXECUTORS, default=segment_node.DEFAULT_EXECUTOR)
     opts = ap.parse_args(remove_ros_args(args=argv)[1:])
     indices = [int(i) for i in opts.index.split(",") if i]
     code = 0
     plant, segments = None, []
     try:
-        with segment_node._ros_context(argv):
+        with segment_node.ros_context(argv):
             try:
                 plant = plant_node.PlantNode() if opts.plant else None
                 segments = [segment_node.SegmentNode(k) for k in indices]
@@ -52,13 +77,21 @@ def main(args=None) -> None:
             for node in ([plant] if plant else []) + segments:
                 ex.add_node(node)
             try:
-                segment_node.spin(ex, done=lambda: plant is not None and plant.complete)
+                segment_node.spin(ex, done=_Done(plant, segments))
                 if plant and plant.complete:
                     plant.finish()
             except plant_node.PlantFailure as exc:
-                plant.get_logger().error(str(exc))
+                # a hosted segment stuck at an earlier tick, missing an input, is the root of the plant's
+                # timeout (as the launcher reports across processes)
+                stuck = segment_node.earliest_stall([n for n in segments if n.tick < plant.tick]) if (
+                    exc.code == plant_node.EXIT_TIMEOUT) else None
+                if stuck is not None:
+                    exc = stuck
+                    code = segment_node.EXIT_TIMEOUT
+                else:
+                    code = exc.code
+                (plant if stuck is None else segments[0]).get_logger().error(str(exc))
                 print(f"error: {exc}", file=sys.stderr, flush=True)
-                code = exc.code
             except (segment_node.InputTimeout, segment_node.MixedInputs) as exc:
                 exc = segment_node._root_of_stall(segments, exc)
                 (segments or [plant])[0].get_logger().error(str(exc))

@@ -101,7 +101,8 @@ def topics(domain: int | None, wait: float = 1.5) -> list[dict[str, Any]]:
 
 
 def echo(topic: str, domain: int | None, once: bool, as_json: bool, wait: float = 5.0,
-         count: int | None = None, out=sys.stdout) -> int:
+         count: int | None = None, out=None) -> int:
+    out = out or sys.stdout  # as of the call: `--json` points sys.stdout elsewhere (cli.json_stdout_only)
     tool = Tool(domain)
     got = [0]
 
@@ -125,7 +126,8 @@ def echo(topic: str, domain: int | None, once: bool, as_json: bool, wait: float 
 
 
 def hz(topic: str, domain: int | None, duration: float | None = None, wait: float = 5.0,
-       window: int = 10000, out=sys.stdout) -> dict[str, float]:
+       window: int = 10000, out=None) -> dict[str, float]:
+    out = out or sys.stdout
     tool = Tool(domain)
     stamps: list[float] = []
     try:

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from segment_controller import DEFAULT_EXECUTOR
 
 from . import analysis, reference
 from .config import ModelConfig
@@ -402,22 +403,40 @@ def default_nodes_per_process(n_segments: int, cores: int | None = None, literal
     return -(-n_segments // processes)
 
 
+COMPOSE_MAX_SEGMENTS = 96  # the default layout composes lockstep runs up to this N (masses); see default_compose
+
+
+def default_compose(n_segments: int, realtime: bool, literal: bool) -> bool:
+    """Whether the default layout hosts the segment nodes in the plant's process: in lockstep
+    runs on one host, up to COMPOSE_MAX_SEGMENTS masses (as far as it was measured). A
+    lockstep tick waits for two hops (the plant's shears out, the phases back); between
+    processes each is a shared-memory push, a semaphore post and two wake-ups, in one
+    process Fast DDS hands the sample to the reader directly. Measured here (2 cores,
+    Model ii, lockstep, WaitSetExecutor, bench/graph.py and interleaved runs, session 7):
+    N = 4: 1,896 ticks/s composed against 1,057 in two processes; N = 12: 669-810 against
+    432; N = 24: 408 against 249; N = 48: 159-182 against 132; N = 96: 72-80 against 58-68.
+    Real time is not composed (the plant's timer would share one thread with every segment's)."""
+    return not realtime and not literal and n_segments <= COMPOSE_MAX_SEGMENTS
+
+
 def describe(cfg: ModelConfig, *, realtime: bool = False, domain: int | None = None, respawn: bool = False,
              nodes_per_process: int | None = None, input_timeout: float = 10.0, startup_timeout: float = 60.0,
-             executor: str = "events", subnet: bool = False, record: bool = False, monitor: bool = True,
+             executor: str = DEFAULT_EXECUTOR, subnet: bool = False, record: bool = False, monitor: bool = True,
              record_dt: float = 0.1, extra_remaps: list[str] | None = None, hardware: str | None = None,
              calibration: str | None = None, reconnect: float = 0.0, discovery_server: str = "",
              heartbeat_ms: float | None = None, discovery_timeout: float | None = None,
-             run_id: str | None = None, secure: bool = False, compose: bool = False) -> RunSpec:
+             run_id: str | None = None, secure: bool = False, compose: bool | None = None) -> RunSpec:
     """The run description every host of the run reads (validated before anything starts)."""
     input_timeout, startup_timeout, reconnect = float(input_timeout), float(startup_timeout), float(reconnect)
     discovery_timeout = float(discovery_timeout) if discovery_timeout is not None else None
     realtime = realtime or hardware is not None  # the robot runs on the wall clock
     clock_mode = "realtime" if realtime else "lockstep"
     remaps = _check_remaps(extra_remaps or [], cfg.n_oscillators)
-    if nodes_per_process is None:
-        nodes_per_process = default_nodes_per_process(cfg.n_oscillators, literal=bool(
-            respawn or subnet or discovery_server or secure))
+    literal = bool(respawn or subnet or discovery_server or secure)
+    if nodes_per_process is None:  # the default layout (a given --nodes-per-process is not composed unless asked)
+        nodes_per_process = default_nodes_per_process(cfg.n_oscillators, literal=literal)
+        if compose is None:
+            compose = default_compose(cfg.segments, realtime, literal)
     if nodes_per_process < 1:
         raise LaunchError(f"invalid --nodes-per-process {nodes_per_process}: must be >= 1")
     n_procs = -(-cfg.n_oscillators // nodes_per_process)

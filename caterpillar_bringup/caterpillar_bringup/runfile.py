@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from segment_controller import DEFAULT_EXECUTOR
 
 FORMAT = 1
 NAMESPACE = "/caterpillar"
@@ -66,7 +67,7 @@ class RunSpec:
     config: str = ""
     nodes_per_process: int = 1
     compose: bool = False  # the plant's process also hosts the first group of segment nodes (container.py)
-    executor: str = "events"
+    executor: str = DEFAULT_EXECUTOR
     input_timeout: float = 10.0
     startup_timeout: float = 60.0
     discovery_timeout: float = 60.0  # the plant waits this long for every node of the run

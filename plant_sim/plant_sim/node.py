@@ -28,14 +28,11 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import contextlib
-import signal
 import sys
 import threading
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
@@ -59,16 +56,9 @@ from .backend import BodyReading, SimulatedChain
 from .errors import ParameterError
 from .serial_backend import HardwareError, LinkLost  # pyserial itself is imported only by a serial backend
 
-# Writers keep 1,000 samples too: a KEEP_LAST writer drops its oldest sample even when a reader has not
-# acknowledged it, so with 20 a recorder starved for 20 ticks lost phases (73 of 302 once, at load 19);
-# a late joiner (a respawned segment) gets the older ones as "past" and drops them.
-EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Readers keep as many: KEEP_LAST is per topic, shared by every writer on it, so another run's traffic or a
-# flooding publisher would push this run's samples out of a 20-deep reader while the node is busy (seen:
-# a lockstep run stalled on a tick its neighbour had published); 1,000 small messages stay bounded.
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The exchange topics' QoS is the segments' (segment_controller.node, where the depths are explained;
+# inputs.WINDOW covers them): one definition for both ends.
+EXCHANGE_QOS, INPUT_QOS = segment_node.EXCHANGE_QOS, segment_node.INPUT_QOS
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # reliable (best-effort time sources still match) so a recorder keeps every tick
@@ -76,6 +66,8 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE, EXIT_MIXED = 3, 4, 5, 6
+WATCH_PERIOD = 0.05  # s: the plant's watch (discovery, stalls, and a share of the graph check)
+GRAPH_CHECK_SHARES = 20  # the graph check spreads over this many watches: every own topic once a second
 STALE_TICKS = 5  # real time: an input older than this many control periods counts the tick as lost
 
 
@@ -86,11 +78,6 @@ class PlantFailure(RuntimeError):
     def __init__(self, message: str, code: int) -> None:
         super().__init__(message)
         self.code = code
-
-
-def stamp(t: float) -> Time:
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 class PlantNode(Node):
@@ -165,6 +152,7 @@ class PlantNode(Node):
                            for k in range(self.K)]
         # the exchange messages as CDR bytes (segment_controller/wire.py: what rclpy's message objects cost, 1/5)
         self.shear_encoders = [wire.shear_encoder(k, self.run_id) for k in range(self.K)]
+        self.state_encoder = wire.BodyStateEncoder("body", self.run_id)
         self.phase_subs = [self.create_subscription(SegmentPhase, f"segment_{k}/phase",
                                                     lambda b, k=k: self._on_phase_bytes(b, k), INPUT_QOS, raw=True)
                            for k in range(self.K)]
@@ -200,7 +188,7 @@ class PlantNode(Node):
                    "t0": None, "prev": None, "link_down_ticks": 0, "stale_input_ticks": 0}
         self.link_down = False
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.05, self._watch, clock=steady)
+        self.create_timer(WATCH_PERIOD, self._watch, clock=steady)
         # once a second in both modes: the run's state (other hosts' launchers follow the plant by it)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         if self.mode == "realtime":
@@ -269,11 +257,14 @@ class PlantNode(Node):
 
     def _watch(self) -> None:
         now = time.monotonic()
-        if now >= self._next_graph_check:
+        if self.ready:  # running: every topic once a second, a share per watch (no burst between two ticks)
+            self._check_graph(now, self.watch.share(GRAPH_CHECK_SHARES, segment_node.graph_nodes(self, now), now))
+        elif now >= self._next_graph_check:  # waiting: all at once, once a second
             self._next_graph_check = now + 1.0
-            self._check_graph(now)
+            self._check_graph(now, self.watch.topics)
         if not self.ready:
             if not self.missing_peers():
+                self._check_graph(now, self.watch.topics)  # and all as the run starts: a short run is checked too
                 self.ready = True
                 self.last_progress = now
                 self.get_logger().info(f"graph complete: {self.K} segments; starting")
@@ -293,15 +284,12 @@ class PlantNode(Node):
             raise PlantFailure(f"{self.get_fully_qualified_name()}: no input on {', '.join(missing)} "
                                f"for tick {self.tick} within {limit:g} s{dropped}", EXIT_TIMEOUT)
 
-    def publishers(self, topic: str) -> list[str]:
-        return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.get_publishers_info_by_topic(topic)]
-
-    def _check_graph(self, now: float) -> None:
+    def _check_graph(self, now: float, topics: list[str]) -> None:
         """Publishers on the topics of one node, by name: a second one is reported (by itself not an
         error: another run's messages are told apart by run id, and a killed node stays in the
         graph until its lease runs out; conflicting values for one tick end a lockstep run)."""
-        for topic in self.watch.topics:
-            names = self.publishers(topic) if self.count_publishers(topic) > 1 else []
+        for topic in topics:
+            names = segment_node.publisher_names(self, topic) if self.count_publishers(topic) > 1 else []
             if self.watch.update(topic, names, now) is not None:
                 self.get_logger().warning(f"{self.watch.describe(topic)}: a topic of one node; another run's "
                                           "messages are dropped by run id, conflicting ones end a lockstep run")
@@ -328,7 +316,8 @@ class PlantNode(Node):
             self.get_logger().warning(f"dropped a phase on {topic} for tick {msg.tick} (at tick {self.tick}): {why}"
                                       f"{origin} ({self.drops.total} dropped so far)", throttle_duration_sec=1.0)
             if why == "conflict":  # two publishers mix in: fail rather than integrate a mix
-                self.watch.update(topic, self.publishers(topic), time.monotonic())  # who, as of now
+                names = segment_node.publisher_names(self, topic, segment_node.NAME_WAIT_S)
+                self.watch.update(topic, names, time.monotonic())  # who, as of now
                 raise PlantFailure(f"{self.get_fully_qualified_name()}: {self.watch.describe(topic)} sent different "
                                    f"values for tick {msg.tick}: refusing to integrate a mix", EXIT_MIXED)
             return
@@ -500,27 +489,30 @@ class PlantNode(Node):
         self.diag_pub.publish(arr)
 
     # ------------------------------------------------------------------ outputs
+    def _stamp(self, t: float) -> tuple[int, int]:
+        """(sec, nanosec): simulated time t in lockstep, the node's clock in real time."""
+        if self.mode == "lockstep":
+            return wire.stamp_of(t)
+        return divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
+
     def _publish_shear(self, reading: BodyReading, tick: int, t: float) -> None:
-        st = stamp(t) if self.mode == "lockstep" else self.get_clock().now().to_msg()
-        sec, nanosec = st.sec, st.nanosec
+        sec, nanosec = self._stamp(t)
         for pub, enc, shear in zip(self.shear_pubs, self.shear_encoders, reading.segment_shear.tolist()):
             pub.publish(enc.encode(sec, nanosec, tick, shear))  # SegmentShear, frame "body", as CDR bytes
             self.published[pub.topic_name] += 1
         if self.clock_pub is not None and tick % self.clock_every == 0:
-            self.clock_pub.publish(ClockMsg(clock=st))
+            self.clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
             self.published[self.clock_pub.topic_name] += 1
 
     def _publish_state(self, r: BodyReading, tick: int, t: float, theta: np.ndarray) -> None:
-        msg = BodyState(tick=tick, position=r.position.tolist(), velocity=r.velocity.tolist(),
-                        alpha=r.alpha.tolist(), friction_coefficient=r.friction_coefficient.tolist(),
-                        friction_force=r.friction_force.tolist(), length=r.length.tolist(),
-                        resting_length=r.resting_length.tolist(), phase=theta.tolist(), run_id=self.run_id)
-        msg.header.stamp = stamp(t) if self.mode == "lockstep" else self.get_clock().now().to_msg()
-        msg.header.frame_id = "body"
-        self.state_pub.publish(msg)
+        """BodyState (frame "body"), as CDR bytes; every `markers_every` ticks the markers too."""
+        sec, nanosec = self._stamp(t)
+        self.state_pub.publish(self.state_encoder.encode(sec, nanosec, tick, (
+            r.position, r.velocity, r.alpha, r.friction_coefficient, r.friction_force, r.length, r.resting_length,
+            theta)))  # in wire.BODY_STATE_ARRAYS order
         self.published[self.state_pub.topic_name] += 1
         if tick % self.markers_every == 0:
-            self.marker_pub.publish(self._markers(r, msg.header.stamp))
+            self.marker_pub.publish(self._markers(r, Time(sec=sec, nanosec=nanosec)))
             self.published[self.marker_pub.topic_name] += 1
 
     def _markers(self, r: BodyReading, st: Time) -> MarkerArray:
@@ -554,35 +546,16 @@ class PlantNode(Node):
 STOP = threading.Event()  # set by SIGINT / SIGTERM: the spin loop ends between callbacks
 
 
-@contextlib.contextmanager
-def _ros_context(args):
-    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init).
-
-    Ctrl-C and SIGTERM set STOP instead of rclpy's default (shutting the context down
-    under a running callback, which then fails to publish and is logged as FATAL).
-    """
-    from rclpy.signals import SignalHandlerOptions
-
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {sig: signal.signal(sig, lambda *_: STOP.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        rclpy.try_shutdown()
-
-
 def main(args=None) -> None:
     from rclpy.utilities import remove_ros_args
 
     argv = sys.argv if args is None else args
     ap = argparse.ArgumentParser(prog="plant_node", description=__doc__.splitlines()[0])
-    ap.add_argument("--executor", choices=("events", "single"), default="events")
+    ap.add_argument("--executor", choices=segment_node.EXECUTORS, default=segment_node.DEFAULT_EXECUTOR)
     opts = ap.parse_args(remove_ros_args(args=argv)[1:])
     code = 0
     try:
-        with _ros_context(argv):
+        with segment_node.ros_context(argv, STOP):
             try:
                 node = PlantNode()
             except HardwareError as exc:
@@ -591,12 +564,7 @@ def main(args=None) -> None:
             except ParameterError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 sys.exit(2)
-            if opts.executor == "events":
-                from rclpy.experimental import EventsExecutor
-
-                ex = EventsExecutor()
-            else:
-                ex = rclpy.executors.SingleThreadedExecutor()
+            ex = segment_node.make_executor(opts.executor)
             ex.add_node(node)
             try:
                 segment_node.spin(ex, done=lambda: node.complete, stop=STOP)  # not ex.spin(): it swallows exceptions

@@ -23,7 +23,11 @@ from dataclasses import dataclass, field
 FRAME_ID = "body"
 TWO_PI = 2.0 * math.pi
 SHEAR_MAX = 1e6  # g cm s^-2; sensed shear is of order 1 (the robot's sensors read at most about 5)
-WINDOW = 64  # ticks ahead a lockstep input may be: neighbours are at most one or two ahead
+# Ticks ahead a lockstep input may be. Running, neighbours are one or two ahead; but a respawned
+# segment resumes at the launcher's last body state, which can lag the plant by hundreds of ticks
+# (173 in a CI run), and is then sent the whole backlog at once from the writers' transient-local
+# history (1,000 samples): with 64 it refused the far end of it as "future", once, and stalled.
+WINDOW = 1024
 MAX_RUN_IDS = 16
 REASONS = ("foreign", "frame_id", "segment", "non_finite", "out_of_range", "past", "future", "repeat", "conflict",
            "malformed")
@@ -139,9 +143,50 @@ class PublisherWatch:
     than one publisher on one is reported by name. The node feeds it the graph's publisher names
     (`update`) and reads which duplicates are new (to log) and which a conflict makes fatal."""
 
+    RECHECK_S = 10.0  # s: with an unchanged node list, the topics are looked at again after this
+    SETTLE_S = 3.0  # s: a node's publishers are discovered after the node: rounds go on this long after a change
+
     def __init__(self, topics: list[str]) -> None:
         self.topics = list(topics)
         self.duplicates: dict[str, Duplicate] = {}
+        self._at = self._in_round = 0
+        self._cycle_nodes = self._settled_nodes = None  # the node list of this round / of the last whole one
+        self._recheck_at = self._changed_at = 0.0
+        self._last_nodes = None
+
+    def share(self, parts: int, nodes=None, now: float = 0.0) -> list[str]:
+        """The next 1/`parts` of the topics, round robin: a node that checks one share per call
+        of a timer spreads its graph lookups (one per topic) over the calls instead of a burst
+        (at N = 48 the plant's 101 lookups took 2-3 ms, and delayed a real-time tick).
+
+        With `nodes` (the graph's node names, a cheap lookup) a round of the topics is done
+        only when the node list changed since the last whole round, or RECHECK_S after it:
+        each publisher count walks every writer of the graph (rmw_dds_common's GraphCache),
+        so checking every topic once a second cost the plant's process 38 % of its time at
+        N = 96 composed. A new publisher comes with a new node (a second run, a stray node);
+        one that an existing node adds later is seen within RECHECK_S. A node's publishers
+        are discovered after the node itself: rounds go on for SETTLE_S after the list changed."""
+        if not self.topics:
+            return []
+        if nodes is not None:
+            if nodes != self._last_nodes:
+                self._last_nodes, self._changed_at = nodes, now
+            if self._in_round == 0:
+                if nodes == self._settled_nodes and now < self._recheck_at:
+                    return []
+                self._cycle_nodes = nodes
+            elif nodes != self._cycle_nodes:  # it changed during the round: count the round from here
+                self._in_round, self._cycle_nodes = 0, nodes
+        n = min(len(self.topics), -(-len(self.topics) // parts))
+        out = [self.topics[(self._at + i) % len(self.topics)] for i in range(n)]
+        self._at = (self._at + n) % len(self.topics)
+        if nodes is not None:
+            self._in_round += n
+            if self._in_round >= len(self.topics):  # every topic looked at with this node list
+                self._in_round = 0
+                if now - self._changed_at >= self.SETTLE_S:
+                    self._settled_nodes, self._recheck_at = self._cycle_nodes, now + self.RECHECK_S
+        return out
 
     def update(self, topic: str, publishers: list[str], now: float) -> Duplicate | None:
         """The publishers on `topic` now; returns the duplicate if it is new or has changed."""

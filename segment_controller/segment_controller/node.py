@@ -40,7 +40,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from caterpillar_msgs.msg import SegmentPhase, SegmentShear
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from . import inputs, oscillator as osc, wire
+from . import DEFAULT_EXECUTOR, EXECUTORS, inputs, oscillator as osc, signals, wire
 from .errors import ParameterError
 
 # Reliable, and transient-local so a node that starts (or restarts) late still
@@ -58,6 +58,39 @@ INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 CLOCK_MODES = ("lockstep", "realtime")
 EXIT_TIMEOUT, EXIT_MIXED = 3, 6
 WARMUP_TICKS = 3  # a stalled start propagates at most this far through the lockstep chain
+NODE_LIST_MAX_AGE = 0.5  # s: the nodes of one process share one look at the graph's node list this long
+_node_lists: dict[int, tuple[float, list]] = {}  # id(context) -> (monotonic time, sorted node list)
+
+
+def graph_nodes(node: Node, now: float) -> list:
+    """The graph's (name, namespace) pairs, sorted, as `node` sees them; the nodes of one process
+    (one context, one participant, so one graph) share a look younger than NODE_LIST_MAX_AGE
+    (at N = 96 composed, 95 segment nodes each asked once a second)."""
+    key = id(node.context)
+    got = _node_lists.get(key)
+    if got is None or now - got[0] > NODE_LIST_MAX_AGE:
+        got = _node_lists[key] = (now, sorted(node.get_node_names_and_namespaces()))
+    return got[1]
+
+
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for a writer whose node's graph info has not arrived yet
+NAME_WAIT_S = 3.0  # s: how long a node about to fail waits for such a name (it comes a moment after the writer)
+
+
+def publisher_names(node: Node, topic: str, wait: float = 0.0) -> list[str]:
+    """The publishers on `topic` as fully qualified node names, as `node`'s graph has them.
+    A DDS writer is discovered a moment before the ROS node that owns it (rmw's node info travels
+    on its own topic), and rmw names it "_NODE_NAME_UNKNOWN_" until then: with `wait` > 0 this
+    asks again (the graph is updated by rmw's own thread) for at most that long, and a name still
+    missing is reported as what it is."""
+    deadline = time.monotonic() + wait
+    while True:
+        infos = node.get_publishers_info_by_topic(topic)
+        if all(i.node_name != UNKNOWN_NODE for i in infos) or time.monotonic() >= deadline:
+            break
+        time.sleep(0.05)
+    return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" if i.node_name != UNKNOWN_NODE
+            else "a node whose name had not reached this graph" for i in infos]
 
 
 class InputTimeout(RuntimeError):
@@ -187,7 +220,7 @@ class SegmentNode(Node):
         self.get_logger().warning(f"dropped a message on {topic} for tick {msg.tick}: {why}{detail} "
                                   f"({self.drops.total} dropped so far)", throttle_duration_sec=1.0)
         if why == "conflict" and self.mode == "lockstep":  # two publishers mix in: fail rather than integrate
-            self.watch.update(topic, self.publishers(topic), time.monotonic())  # who, as of now
+            self.watch.update(topic, publisher_names(self, topic, NAME_WAIT_S), time.monotonic())  # who, as of now
             raise MixedInputs(f"{self.get_fully_qualified_name()}: {self.watch.describe(topic)} sent "
                               f"different values for tick {msg.tick}: refusing to integrate a mix")
 
@@ -235,15 +268,12 @@ class SegmentNode(Node):
                 return self._refuse(why, side, msg, f" (this node is at tick {self.tick})")
             self._advance()
 
-    def publishers(self, topic: str) -> list[str]:
-        return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.get_publishers_info_by_topic(topic)]
-
     def _check_graph(self) -> None:
         """Publishers on this node's topics, by name: a second one is reported (not an error by
         itself: another run's are told apart by run id, and a killed node's stays in the graph a while)."""
         now = time.monotonic()
-        for topic in self.watch.topics:
-            names = self.publishers(topic) if self.count_publishers(topic) > 1 else []
+        for topic in self.watch.share(1, graph_nodes(self, now), now):
+            names = publisher_names(self, topic) if self.count_publishers(topic) > 1 else []
             dup = self.watch.update(topic, names, now)
             if dup is not None:
                 self.get_logger().warning(f"{self.watch.describe(topic)}: a topic of one node; "
@@ -346,16 +376,20 @@ STOP = threading.Event()  # set by SIGINT / SIGTERM: the spin loop ends between 
 
 
 @contextlib.contextmanager
-def _ros_context(args):
-    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init).
+def ros_context(args=None, stop: threading.Event = STOP, domain: int | None = None):
+    """rclpy.init / try_shutdown (rclpy 7.1 has no context-manager form of init), for every
+    process of the project (segment, plant, container, Foxglove bridge).
 
-    Ctrl-C and SIGTERM set STOP instead of rclpy's default (shutting the context down
-    under a running callback, which then fails to publish and is logged as FATAL).
+    Ctrl-C and SIGTERM set `stop` instead of rclpy's default (shutting the context down
+    under a running callback, which then fails to publish and is logged as FATAL); the spin
+    loop ends between callbacks. Off the main thread (a test's bridge) signals are left alone.
     """
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {sig: signal.signal(sig, lambda *_: STOP.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    kwargs = {"domain_id": domain} if domain is not None else {}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signals.stop_on(stop) if main_thread else {}
     try:
         yield
     finally:
@@ -365,11 +399,18 @@ def _ros_context(args):
 
 
 def make_executor(kind: str):
+    """The rclpy executor named `kind` (one of EXECUTORS); "waitset" is this package's own."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor()
-    return rclpy.executors.SingleThreadedExecutor()
+    if kind == "waitset":
+        from segment_controller.executor import WaitSetExecutor
+
+        return WaitSetExecutor()
+    if kind == "single":
+        return rclpy.executors.SingleThreadedExecutor()
+    raise ValueError(f"unknown executor {kind!r}: one of {', '.join(EXECUTORS)}")
 
 
 def spin(executor, done=None, stop: threading.Event | None = None) -> None:
@@ -392,20 +433,25 @@ def _root_of_stall(nodes: list[SegmentNode], exc: Exception) -> Exception:
     (the launcher does the same across processes)."""
     if not isinstance(exc, InputTimeout) or len(nodes) < 2:
         return exc
+    return earliest_stall(nodes) or exc
+
+
+def earliest_stall(nodes: list[SegmentNode]) -> InputTimeout | None:
+    """The timeout of the lockstep node among `nodes` stuck at the earliest tick, missing an input."""
     stuck = [(n.tick, n.k) for n in nodes if n.mode == "lockstep" and n.missing_inputs()]
     if not stuck:
-        return exc
+        return None
     tick, k = min(stuck)
     node = next(n for n in nodes if n.k == k)
     limit = node.startup_timeout if node.tick < node.start_tick + WARMUP_TICKS else node.timeout
     return InputTimeout(node.stall(limit if node.running else node.discovery_timeout))
 
 
-def run_nodes(node_factories, args=None, executor: str = "events") -> int:
+def run_nodes(node_factories, args=None, executor: str = DEFAULT_EXECUTOR) -> int:
     """Create nodes, spin them on one executor, and map failures to exit codes."""
     nodes = []
     try:
-        with _ros_context(args):
+        with ros_context(args):
             try:
                 nodes = [factory() for factory in node_factories]
             except ParameterError as exc:
@@ -435,7 +481,7 @@ def _parse(argv):
 
     ap = argparse.ArgumentParser(prog="segment_node", description=__doc__.splitlines()[0])
     ap.add_argument("--index", default="0", help="segment index k, or a comma list to host several in one process")
-    ap.add_argument("--executor", choices=("events", "single"), default="events")
+    ap.add_argument("--executor", choices=EXECUTORS, default=DEFAULT_EXECUTOR)
     return ap.parse_args(remove_ros_args(args=argv)[1:])
 
 

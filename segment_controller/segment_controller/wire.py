@@ -27,6 +27,8 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
+import numpy as np
+
 CDR_BE, CDR_LE = b"\x00\x00", b"\x00\x01"
 _HEAD = {CDR_LE: struct.Struct("<iII"), CDR_BE: struct.Struct(">iII")}  # sec, nanosec, len(frame_id)
 _U32 = {CDR_LE: struct.Struct("<I"), CDR_BE: struct.Struct(">I")}
@@ -144,6 +146,19 @@ def stamp_of(t: float) -> tuple[int, int]:
     return ns // 1_000_000_000, ns % 1_000_000_000
 
 
+def header_stamp_ns(data: bytes) -> int | None:
+    """The header stamp, in nanoseconds, of the CDR bytes of any message that begins with a
+    std_msgs/Header (BodyState, SegmentPhase, SegmentShear, ...); None if the bytes are too
+    short or not CDR, or the stamp is negative or its nanoseconds are out of range."""
+    enc = bytes(data[:2])
+    if enc not in _HEAD or len(data) < 12:
+        return None
+    sec, nanosec, _ = _HEAD[enc].unpack_from(data, 4)
+    if sec < 0 or nanosec >= 1_000_000_000:
+        return None
+    return sec * 1_000_000_000 + nanosec
+
+
 class BodyStateHead(NamedTuple):
     """What a monitor needs of a caterpillar_msgs/BodyState to decide whether to read it all."""
 
@@ -185,3 +200,42 @@ def decode_body_state_head(data: bytes) -> BodyStateHead | None:
     except (struct.error, UnicodeDecodeError):
         return None
     return BodyStateHead(tick, lengths[0], lengths[7], run_id)
+
+
+BODY_STATE_ARRAYS = ("position", "velocity", "alpha", "friction_coefficient", "friction_force", "length",
+                     "resting_length", "phase")  # caterpillar_msgs/BodyState's float64[] fields, in order
+
+
+class BodyStateEncoder:
+    """The CDR bytes of the plant's caterpillar_msgs/BodyState (header, uint64 tick, the eight
+    float64[] of BODY_STATE_ARRAYS, string run_id), little-endian: building the message object
+    and converting it cost the plant 15 % of its time at N = 12; this packs the arrays with numpy."""
+
+    def __init__(self, frame_id: str, run_id: str) -> None:
+        fid, rid = frame_id.encode() + b"\0", run_id.encode() + b"\0"
+        self._fid = struct.pack("<I", len(fid)) + fid
+        self._rid = struct.pack("<I", len(rid)) + rid
+        self._stamp, self._u32, self._u64 = struct.Struct("<iI"), struct.Struct("<I"), struct.Struct("<Q")
+
+    def encode(self, sec: int, nanosec: int, tick: int, arrays) -> bytes:
+        """`arrays`: the eight float64 sequences of BODY_STATE_ARRAYS, in that order."""
+        parts = [CDR_LE, b"\0\0", self._stamp.pack(sec, nanosec), self._fid]
+        o = 8 + len(self._fid)  # offset counted from the end of the encapsulation header
+        parts.append(b"\0" * (-o % 8))
+        o += -o % 8
+        parts.append(self._u64.pack(tick))
+        o += 8
+        for a in arrays:
+            data = np.ascontiguousarray(a, dtype="<f8").tobytes()
+            parts.append(b"\0" * (-o % 4))
+            o += -o % 4
+            parts.append(self._u32.pack(len(data) // 8))
+            o += 4
+            if len(data):  # a sequence's elements are aligned to 8 only when there are any
+                parts.append(b"\0" * (-o % 8))
+                o += -o % 8
+                parts.append(data)
+                o += len(data)
+        parts.append(b"\0" * (-o % 4))
+        parts.append(self._rid)
+        return b"".join(parts)

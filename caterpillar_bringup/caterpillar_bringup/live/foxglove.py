@@ -19,7 +19,9 @@ the same process.
   second of wall time.
 - Time: with /clock on the graph (a lockstep run, a replay) log times are the run's time
   and the server broadcasts it (Foxglove's `time` capability), so plots and the timeline
-  follow simulated time; without it, wall time (`--time` forces either).
+  follow simulated time; without it, wall time (`--time` forces either). In sim time a
+  body state, and the scene drawn from it, is logged at its own header stamp (the run's
+  time of its tick), other topics at the latest /clock heard.
 - Parameters: `omega`, `epsilon`, `sigma` of every /caterpillar/segment_<k> and `alpha`
   of /caterpillar/plant, named `/caterpillar/segment_3.omega` as foxglove_bridge names
   them; a set goes through the node's SetParameters service, and a refusal comes back
@@ -35,13 +37,11 @@ the same process.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import logging
 import math
 import queue
 import re
-import signal
 import sys
 import threading
 import time
@@ -53,6 +53,9 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from segment_controller import node as segment_node
+from segment_controller.wire import header_stamp_ns
 
 from ..bag import schema as ros2msg
 from ..bag.errors import BagError
@@ -455,10 +458,15 @@ class Bridge(Node):
         self.forwarded[topic] += 1
 
     def _on_state(self, ch, topic: str, data: bytes) -> None:
-        if self.clock_ns is None and self._sim_time():
-            self.waiting_for_clock += 1
-            return
-        t = self.now_ns()
+        # In sim time a body state is logged at its own stamp, the run's time of its tick (the
+        # plant stamps it so in lockstep, and a replay keeps the recorded stamp): the latest
+        # /clock heard may be seconds ahead of a state that reached this process late.
+        t = header_stamp_ns(data) if self._sim_time() else None
+        if t is None:
+            if self.clock_ns is None and self._sim_time():
+                self.waiting_for_clock += 1
+                return
+            t = self.now_ns()
         if self.sinks[topic] > 0:
             ch.log(data, log_time=t)
             self.forwarded[topic] += 1
@@ -645,25 +653,6 @@ class Bridge(Node):
 STOP = threading.Event()
 
 
-@contextlib.contextmanager
-def _ros_context(args, domain: int | None):
-    """rclpy.init with our own SIGINT/SIGTERM handling (as plant_sim.node): the signal ends the
-    spin loop between callbacks, so a Ctrl-C leaves no FATAL in the log."""
-    from rclpy.signals import SignalHandlerOptions
-
-    kwargs = {"domain_id": domain} if domain is not None else {}
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = {sig: signal.signal(sig, lambda *_: STOP.set()) for sig in (signal.SIGINT, signal.SIGTERM)} \
-        if main_thread else {}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        rclpy.try_shutdown()
-
-
 def validate(*, port: int, topics: str | None, client_publish: str, backlog: int, scene_rate: float) -> None:
     """Refuse bad options before any node starts."""
     if not 0 <= port <= 65535:
@@ -690,7 +679,7 @@ def run(*, host: str = "127.0.0.1", port: int = 8765, domain: int | None = None,
     logging.getLogger("foxglove").setLevel(logging.INFO)
     foxglove.set_log_level("INFO")
     STOP.clear()
-    with _ros_context(["foxglove", "--ros-args", *ros_args] if ros_args else ["foxglove"], domain):
+    with segment_node.ros_context(["foxglove", "--ros-args", *ros_args] if ros_args else ["foxglove"], STOP, domain):
         bridge = Bridge(host=host, port=port, topics=topics, time_mode=time_mode, scene_rate=scene_rate,
                         client_publish=client_publish, backlog=backlog)
         from rclpy.experimental import EventsExecutor

@@ -9,7 +9,7 @@ udp_server_initialized || options[XML_FILE]`), and the server then also listened
 
 from __future__ import annotations
 
-import signal
+from segment_controller import signals
 import sys
 import threading
 
@@ -18,8 +18,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
 
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    signals.stop_on(stop)
     rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("discovery_server", namespace="/caterpillar", start_parameter_services=False,
                              enable_rosout=False)

@@ -1,0 +1,37 @@
+"""Signal handlers that set a threading.Event, safe when a second signal lands inside the first.
+
+`signal.signal(SIGINT, lambda *_: stop.set())` can hang a process for good: Event.set
+takes the event's lock (a plain Lock), and Python runs a handler between two bytecodes
+of whatever the main thread was doing, including the first handler's own Event.set. A
+second signal there (SIGINT then SIGTERM, as a launcher that stops a run sends them)
+waits for a lock its own thread holds. A composed run hit that way stayed alive, stuck in
+four nested handlers, until it was killed. Pure: no rclpy.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+
+def setter(event: threading.Event):
+    """A handler for signal.signal that sets `event`, once; a signal that lands while it is
+    setting it returns at once."""
+    busy = [False]
+
+    def handler(*_):
+        if busy[0] or event.is_set():
+            return
+        busy[0] = True
+        try:
+            event.set()
+        finally:
+            busy[0] = False
+
+    return handler
+
+
+def stop_on(event: threading.Event, signals=(signal.SIGINT, signal.SIGTERM)) -> dict:
+    """Install `setter(event)` for `signals`; returns the previous handlers, to put back."""
+    handler = setter(event)
+    return {sig: signal.signal(sig, handler) for sig in signals}

@@ -1,0 +1,136 @@
+"""WaitSetExecutor (segment_controller/executor.py) with real rclpy nodes over DDS in this process."""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def ctx(ros_domain):
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    yield context
+    context.try_shutdown()
+
+
+def _executor(ctx, nodes):
+    from segment_controller.executor import WaitSetExecutor
+
+    ex = WaitSetExecutor(context=ctx)
+    for n in nodes:
+        ex.add_node(n)
+    return ex
+
+
+def _spin_until(ex, cond, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, "condition not met in time"
+        ex.spin_once(timeout_sec=0.05)
+
+
+def test_messages_raw_and_typed_timers_and_entities_made_while_spinning(ctx):
+    import rclpy
+    from std_msgs.msg import Int32
+
+    node = rclpy.create_node("wse_a", context=ctx)
+    pub = node.create_publisher(Int32, "numbers", 50)
+    typed, raw, ticks = [], [], []
+    node.create_subscription(Int32, "numbers", lambda m: typed.append(m.data), 50)
+    node.create_subscription(Int32, "numbers", raw.append, 50, raw=True)
+    node.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+    ex = _executor(ctx, [node])
+    _spin_until(ex, lambda: pub.get_subscription_count() == 2)
+    for i in range(20):
+        pub.publish(Int32(data=i))
+    _spin_until(ex, lambda: len(typed) == 20 and len(raw) == 20)
+    assert typed == list(range(20))
+    from rclpy.serialization import serialize_message
+
+    assert raw[5] == serialize_message(Int32(data=5))
+    # an entity made after spinning began is waited on too (rclpy wakes the executor)
+    late = []
+    node.create_subscription(Int32, "numbers", lambda m: late.append(m.data), 50)
+    _spin_until(ex, lambda: pub.get_subscription_count() == 3)
+    pub.publish(Int32(data=99))
+    _spin_until(ex, lambda: late == [99])
+    _spin_until(ex, lambda: len(ticks) >= 20)
+    periods = [b - a for a, b in zip(ticks, ticks[1:])]
+    assert sum(periods) / len(periods) == pytest.approx(0.01, rel=0.5)
+
+
+def test_a_due_timer_runs_between_two_messages_of_a_burst(ctx):
+    """200 queued messages at 1 ms of work each: the 5 ms timer must not wait for the whole burst."""
+    import rclpy
+    from std_msgs.msg import Int32
+
+    node = rclpy.create_node("wse_b", context=ctx)
+    pub = node.create_publisher(Int32, "burst", 500)
+    got, fired = [], []
+
+    def slow(msg):
+        t = time.monotonic()
+        while time.monotonic() - t < 0.001:
+            pass
+        got.append(len(fired))
+
+    node.create_subscription(Int32, "burst", slow, 500)
+    ex = _executor(ctx, [node])
+    _spin_until(ex, lambda: pub.get_subscription_count() == 1)
+    node.create_timer(0.005, lambda: fired.append(time.monotonic()))
+    ex.spin_once(timeout_sec=0.0)  # rebuild with the timer
+    for i in range(200):
+        pub.publish(Int32(data=i))
+    time.sleep(0.2)  # all 200 arrive before the executor looks
+    _spin_until(ex, lambda: len(got) == 200)
+    # the timer fired during the burst (about 40 times in 200 ms), not once after it
+    assert got[-1] - got[0] >= 20, (got[0], got[-1])
+    # and never waited for more than about two periods' worth of messages (5 per period). Counted in
+    # messages, not milliseconds: a time bound (gaps < 9 ms) failed in CI on one 10.5 ms preemption
+    # of the shared machine, which delays the messages as much as the timer.
+    longest = max(sum(1 for _ in run) for _, run in itertools.groupby(got))
+    assert longest <= 12, longest
+
+
+def test_services_clients_parameters_and_coroutine_callbacks(ctx):
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+
+    server = rclpy.create_node("wse_server", context=ctx)
+    server.declare_parameter("sigma", 0.25)
+    client_node = rclpy.create_node("wse_client", context=ctx)
+    cli = client_node.create_client(GetParameters, "/wse_server/get_parameters")
+    ex = _executor(ctx, [server, client_node])
+    _spin_until(ex, cli.service_is_ready)
+    future = cli.call_async(GetParameters.Request(names=["sigma"]))
+    _spin_until(ex, future.done)
+    assert future.result().values[0].double_value == 0.25
+
+    done = []
+
+    async def coro():
+        done.append(True)
+
+    server.create_timer(0.01, coro)
+    _spin_until(ex, lambda: done)
+
+
+def test_a_callback_that_raises_leaves_spin_once(ctx):
+    import rclpy
+
+    node = rclpy.create_node("wse_c", context=ctx)
+
+    def boom():
+        raise RuntimeError("boom in a timer")
+
+    node.create_timer(0.01, boom)
+    ex = _executor(ctx, [node])
+    with pytest.raises(RuntimeError, match="boom in a timer"):
+        _spin_until(ex, lambda: False, timeout=5.0)

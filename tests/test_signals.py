@@ -1,0 +1,47 @@
+"""A second signal that lands inside the first one's handler (SIGINT then SIGTERM, as a
+launcher stopping a run sends them) must not hang the node: segment_controller.signals."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+# A threading.Event whose set() is interrupted by a signal while it holds the event's lock,
+# as in the hung composed run (four nested handlers, stuck in Condition.__enter__); the
+# body is Event.set's own, with the signal raised in the middle.
+PROGRAM = r"""
+import os, signal, sys, threading
+from segment_controller import signals
+
+class Interrupted(threading.Event):
+    def set(self):
+        with self._cond:
+            os.kill(os.getpid(), signal.SIGUSR1)  # the second signal, while the lock is held
+            for _ in range(10_000):  # bytecodes: Python runs the pending handler in here
+                pass
+            self._flag = True
+            self._cond.notify_all()
+
+stop = Interrupted()
+handler = signals.setter(stop) if sys.argv[1] == "setter" else (lambda *_: stop.set())
+signal.signal(signal.SIGUSR1, handler)
+handler()  # the first signal
+print("stopped", stop.is_set(), flush=True)
+"""
+
+
+def run(kind: str):
+    return subprocess.run([sys.executable, "-c", PROGRAM, kind], capture_output=True, text=True, timeout=20)
+
+
+def test_a_signal_inside_the_handler_returns_and_the_event_is_set():
+    p = run("setter")
+    assert p.returncode == 0 and p.stdout.strip() == "stopped True", (p.stdout, p.stderr)
+
+
+def test_the_plain_handler_it_replaces_hangs_there():
+    """The hazard is real: `lambda *_: event.set()` waits for its own lock forever."""
+    with pytest.raises(subprocess.TimeoutExpired):
+        subprocess.run([sys.executable, "-c", PROGRAM, "plain"], capture_output=True, text=True, timeout=5)
