@@ -134,3 +134,36 @@ def test_a_callback_that_raises_leaves_spin_once(ctx):
     ex = _executor(ctx, [node])
     with pytest.raises(RuntimeError, match="boom in a timer"):
         _spin_until(ex, lambda: False, timeout=5.0)
+
+
+def test_a_process_that_cannot_keep_up_still_serves_its_slow_timers_and_services(ctx):
+    """A 5 ms timer whose callback takes 8 ms is overdue at every call, as a real-time node's is on a
+    machine too busy for it. The slow polls (timers of 80 ms or more, services) step aside for a due
+    timer, but not for ever: a plant in that state once stopped sending its 1 s status and was taken
+    for lost by the other hosts."""
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+
+    node = rclpy.create_node("wse_busy", context=ctx)
+    node.declare_parameter("sigma", 0.5)
+    fast, slow = [], []
+
+    def busy():
+        t = time.monotonic()
+        while time.monotonic() - t < 0.008:
+            pass
+        fast.append(t)
+
+    node.create_timer(0.005, busy)
+    node.create_timer(0.1, lambda: slow.append(time.monotonic()))
+    client_node = rclpy.create_node("wse_asker", context=ctx)
+    cli = client_node.create_client(GetParameters, "/wse_busy/get_parameters")
+    ex = _executor(ctx, [node, client_node])
+    _spin_until(ex, lambda: len(fast) >= 5)  # overdue from here on
+    _spin_until(ex, cli.service_is_ready)
+    future = cli.call_async(GetParameters.Request(names=["sigma"]))
+    _spin_until(ex, future.done)
+    assert future.result().values[0].double_value == 0.5
+    n0 = len(slow)
+    _spin_until(ex, lambda: len(fast) >= 125)  # 120 busy calls: at least 0.96 s, whatever the machine
+    assert len(slow) - n0 >= 4, (len(slow) - n0, len(fast))  # about 9 of its 100 ms periods went by

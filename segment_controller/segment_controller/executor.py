@@ -16,7 +16,7 @@ every message that arrived before it. This executor
     `slow_period` seconds (20 ms), the waitables (QoS event handlers: one or two per
     publisher and subscription) every `event_period` (0.5 s); a poll that would start
     within `slow_guard` (2 ms) of a waited-on timer's call waits until after it (these
-    polls took 0.5-2 ms in a plant of 48 segments).
+    polls took 0.5-2 ms in a plant of 48 segments), but never by more than one `slow_period`.
 
 Callbacks that return a coroutine are run by a rclpy Task, as the other executors do.
 An exception raised in a callback leaves `spin_once`, as in SingleThreadedExecutor.
@@ -95,7 +95,11 @@ class WaitSetExecutor(Executor):
             self._rebuild()
         self._run_tasks()
         now = time.monotonic()
-        if now >= self._next_slow and (self._due_at is None or self._due_at - now > self._guard_s):
+        # the polls step aside for a timer about to fire, but for one slow period at most: a process
+        # that cannot keep up has a timer overdue at every call, and would otherwise never poll again
+        # (no services, no 1 s status: the other hosts took such a plant for lost)
+        overdue = now >= self._next_slow + self.slow_period
+        if now >= self._next_slow and (self._due_at is None or self._due_at - now > self._guard_s or overdue):
             self._poll_slow()
             if now >= self._next_events:
                 self._next_events = now + self.event_period
