@@ -1,8 +1,10 @@
 # Reproducible environment, build, tests and demo of this repository.
 #
 #   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
-#   make test       pytest on tests/ (PYTEST_ARGS="-k foo -x" passes options through); as root it
-#                   first installs the Debian packages the multi-host tests need (system-deps)
+#   make test       pytest on tests/ in TEST_WORKERS (2) worker processes (PYTEST_ARGS="-k foo -x"
+#                   passes options through); as root it first installs the Debian packages the
+#                   multi-host tests need (system-deps)
+#   make test-quick the tests that start no nodes and one end-to-end run of each kind (minutes)
 #   make demo       the node graph: Model (ii) crawling, Model (iii) inching (rescaled feedback; DEMO_ARGS="--feedback printed"), recorded, inspected
 #   make colcon     the second build path: colcon build of the four packages into colcon_ws/ (scripts/colcon_build.sh)
 #   make clean      remove build/ install/ colcon_ws/ (keeps .venv)
@@ -25,6 +27,7 @@ SITE       := $(VENV)/lib/python$(PYVER)/site-packages
 ENV        := $(ROOT)/scripts/env.sh
 BUILD      := $(ROOT)/build
 PYTEST_ARGS ?=
+TEST_WORKERS ?= 2
 DEMO_ARGS   ?=
 # this machine's pip config names local file indexes that lack most projects: one warning each
 PIP_NOISE  := is ignored: it is neither a file nor a directory
@@ -45,7 +48,7 @@ VENV_PTH   := $(SITE)/caterpillar_venv.pth
 # System tools from Debian's packages, declared in one place (command, package, what for).
 SYSTEM_PACKAGES := caterpillar_bringup/caterpillar_bringup/net/system_packages.txt
 
-.PHONY: setup system-deps test demo colcon clean distclean
+.PHONY: setup system-deps test test-quick demo colcon clean distclean
 
 setup: $(STAMP_REQ) $(VENV_PTH) $(STAMP_MSGS) $(STAMP_EDIT)
 
@@ -102,7 +105,11 @@ system-deps:
 	@missing=$$(grep -v '^#' $(SYSTEM_PACKAGES) | while read -r cmd pkg _; do 	    [ -n "$$cmd" ] || continue; 	    PATH="$$PATH:/usr/sbin:/sbin" command -v "$$cmd" >/dev/null 2>&1 || echo "$$pkg"; done | sort -u | tr '\n' ' '); 	 if [ -z "$${missing// /}" ]; then exit 0; fi; 	 if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then 	     echo "make: installing Debian packages for the multi-host tests, as root (as rosdep would): $$missing"; 	     export DEBIAN_FRONTEND=noninteractive; 	     apt-get install -y -q $$missing >/dev/null 2>&1 	       || { apt-get update -q >/dev/null && apt-get install -y -q $$missing >/dev/null; }; 	 else 	     echo "make: not root (or no apt-get): the multi-host tests will skip; to run them: apt-get install $$missing"; 	 fi
 
 test: setup system-deps
-	$(ENV) $(VPY) -m pytest $(PYTEST_ARGS)
+	$(ENV) $(VPY) -m pytest -n $(TEST_WORKERS) $(PYTEST_ARGS)
+
+# the tests that start no nodes and one end-to-end run of each kind (tests/conftest.py: QUICK)
+test-quick: setup system-deps
+	$(ENV) $(VPY) -m pytest -n $(TEST_WORKERS) -m "quick or not (ros or slow)" $(PYTEST_ARGS)
 
 demo: setup
 	$(ENV) caterpillar demo --out bags $(DEMO_ARGS)

@@ -1,12 +1,15 @@
-"""Shared fixtures: every test that starts ROS nodes gets its own ROS_DOMAIN_ID.
+"""Shared fixtures and backstops of the suite.
 
-After the run it frees the shared memory that Fast DDS processes killed by the tests could not.
-
-And a backstop for a test that hangs where pytest-timeout cannot reach it. Its signal method
-interrupts Python code only: a test stuck inside a C call (an rclpy call into Fast DDS in
-this process, say) never sees the alarm, and the suite would hang until CI kills it with
-nothing printed. `HANG_GRACE` seconds (env CATERPILLAR_TEST_HANG_GRACE) after a test's timeout, faulthandler prints every
-thread's stack and ends the run with a failure.
+- Every test that starts ROS nodes gets its own ROS_DOMAIN_ID (`ros_domain`, `new_domain`).
+- A process a test leaves running is killed after it, and named.
+- A test that hangs where pytest-timeout cannot reach it: its signal method interrupts Python
+  code only, and a test stuck inside a C call (an rclpy call into Fast DDS in this process, say)
+  never sees the alarm. `HANG_GRACE` seconds (env CATERPILLAR_TEST_HANG_GRACE) after the test's
+  timeout, faulthandler prints every thread's stack and ends the process. `make test` runs the
+  tests in pytest-xdist workers, so that ends one worker: its test fails as "crashed", with the
+  stacks above it, a new worker takes the next test, and the run goes on. After the run, what a
+  crashed worker's test left (processes, simulated hosts) is removed.
+- After the run, the shared memory that Fast DDS processes killed by the tests could not free.
 """
 
 import faulthandler
@@ -19,9 +22,15 @@ from pathlib import Path
 import pytest
 
 _counter = itertools.count()
-# test_msgs.py uses pid % 200 + 20; graph tests take ids from 1..232 spaced by pid and a counter.
-_BASE = (os.getpid() * 37) % 200
-HANG_GRACE = float(os.environ.get("CATERPILLAR_TEST_HANG_GRACE", "120"))  # s after a test's pytest-timeout
+# Domains 1..232 (0 is everyone's default; Fast DDS refuses 233 and up). Under pytest-xdist the
+# workers of one run share a base (from the run's id) and take every W-th domain from it, worker w
+# the ones congruent to w: no two tests that run at once share a domain. A run of its own (no
+# workers) starts from its pid, so a pytest run inside a test keeps apart from the one outside.
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+_BASE = (int(_RUN[:8], 16) if _RUN else os.getpid() * 37) % 232 // _WORKERS * _WORKERS
+HANG_GRACE = float(os.environ.get("CATERPILLAR_TEST_HANG_GRACE", "30"))  # s after a test's pytest-timeout
 
 
 @pytest.fixture(autouse=True)
@@ -43,11 +52,47 @@ def _no_process_outlives_its_test(request):
             _terminal.flush()
 
 
+# `make test-quick`: the tests that start no nodes, and one end-to-end run of each kind.
+QUICK = {
+    "test_graph.py::test_lockstep_graph_equals_the_reference_integrator[model_ii-4-3.0]",
+    "test_graph.py::test_realtime_run_moves_forward_with_an_anterograde_wave",
+    "test_hosts.py::test_lockstep_across_three_hosts_equals_the_reference[model_ii-0.0]",
+    "test_replay.py::test_replay_is_complete_and_keeps_the_timing",
+    "test_hardware.py::test_corrupted_bytes_on_the_line_are_counted_and_the_run_goes_on",
+    "test_foxglove.py::test_replay_foxglove_broadcasts_the_recordings_time",
+    "test_secure.py::test_only_a_certificate_of_the_run_authority_gets_through_the_handshake",
+    "test_hostile.py::test_a_second_publisher_mixing_values_into_a_lockstep_run_fails_it_naming_both",
+    "test_api.py::test_the_api_follows_steers_stops_and_refuses",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    found = set()
+    for item in items:
+        key = item.nodeid.removeprefix("tests/")
+        if key in QUICK:
+            item.add_marker(pytest.mark.quick)
+            found.add(key)
+    if len(items) > 100 and found != QUICK:  # a whole-suite collection: every quick test still exists
+        raise pytest.UsageError(f"conftest.QUICK names tests that do not exist: {sorted(QUICK - found)}")
+
+
+def new_domain() -> int:
+    """A ROS_DOMAIN_ID that no other test of this run is using now."""
+    domain = 1 + (_BASE + _WORKER + _WORKERS * next(_counter)) % (232 // _WORKERS * _WORKERS)
+    assert 1 <= domain <= 232
+    return domain
+
+
 @pytest.fixture
 def ros_domain() -> int:
-    domain = 1 + (_BASE + 11 * next(_counter)) % 232
-    assert 0 <= domain <= 232
-    return domain
+    return new_domain()
+
+
+@pytest.fixture(scope="session")
+def domains():
+    """`new_domain` for fixtures of a wider scope and for tests that need several."""
+    return new_domain
 
 
 _terminal = None  # the run's real stderr, for the dump: fd 2 is pytest's capture file while a test runs
@@ -73,7 +118,37 @@ def pytest_runtest_protocol(item, nextitem):
             faulthandler.cancel_dump_traceback_later()
 
 
+def _remove_what_crashed_tests_left(session) -> None:
+    """A worker that crashed (the hang backstop) ran no teardown: its test's processes (their command
+    lines name the test's folder under the run's base folder) and its simulated hosts (named by the
+    dead worker's pid) are removed here, once every worker is done."""
+    base = str(session.config._tmp_path_factory.getbasetemp()) if hasattr(session.config, "_tmp_path_factory") else ""
+    if base:
+        left = subprocess.run(["pgrep", "-f", "--", base + "/"], capture_output=True, text=True).stdout.split()
+        left = [pid for pid in left if int(pid) != os.getpid()]
+        if left:
+            subprocess.run(["kill", "-KILL", *left], capture_output=True)
+            if _terminal is not None:
+                _terminal.write(f"\nkilled {len(left)} process(es) that crashed tests left behind\n")
+    if os.geteuid() == 0:
+        try:
+            from caterpillar_bringup.net import hosts as nethosts
+
+            gone = nethosts.cleanup_stale()
+        except Exception as exc:  # no `ip`, say: nothing of ours can be there
+            gone = [f"(not checked: {exc})"]
+        if gone and _terminal is not None:
+            _terminal.write(f"\nremoved simulated hosts that crashed tests left behind: {' '.join(gone)}\n")
+
+
 def pytest_sessionfinish(session, exitstatus):
+    if hasattr(session.config, "workerinput"):
+        return  # a worker: the controller does both once every worker is done
+    _remove_what_crashed_tests_left(session)
+    _clean_fast_dds_shared_memory()
+
+
+def _clean_fast_dds_shared_memory() -> None:
     """Fast DDS keeps its shared-memory transport's segments in /dev/shm, and a process that is
     killed (the respawn, fault and teardown tests SIGKILL nodes) cannot remove its own: a whole
     suite left some 650 files (47 MB) there, run after run. The vendor's `fastdds shm clean`

@@ -40,8 +40,8 @@ def test_crawl12_prints_progress_and_the_reference_distance(ros_domain):
     assert f"gait {ref['gait']}" in out
 
 
-def test_two_runs_at_once_each_equal_the_reference(ros_domain):
-    out = example("two_runs.py", "--duration", "3", "--domains", str(ros_domain), str(ros_domain + 1))
+def test_two_runs_at_once_each_equal_the_reference(domains):
+    out = example("two_runs.py", "--duration", "3", "--domains", str(domains()), str(domains()))
     got = [json.loads(line[5:]) for line in out.splitlines() if line.startswith("json ")]
     assert [g["config"] for g in got] == ["model_ii", "model_iii"]
     for g in got:

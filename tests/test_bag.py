@@ -31,10 +31,10 @@ def test_schema_text_has_every_dependency_once_depth_first():
 
 
 @pytest.fixture(scope="module")
-def recorded_run(tmp_path_factory):
+def recorded_run(tmp_path_factory, domains):
     d = tmp_path_factory.mktemp("rec")
     bag = d / "run.mcap"
-    domain = 1 + (os.getpid() * 13 + 5) % 232
+    domain = domains()
     out = subprocess.run([EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", "3",
                           "--record", str(bag), "--domain", str(domain), "--log-dir", str(d), "--json"],
                          capture_output=True, text=True, timeout=180)
@@ -151,9 +151,9 @@ def test_channel_metadata_is_what_rosbag2_writes(recorded_run):
         assert s.encoding == "ros2msg" and s.name.count("/") == 2
 
 
-def test_a_killed_recorder_leaves_a_file_whose_chunks_all_recover(tmp_path):
+def test_a_killed_recorder_leaves_a_file_whose_chunks_all_recover(tmp_path, ros_domain):
     """SIGKILL mid-run: every chunk written before is recovered (chunks close every 0.5 s)."""
-    domain = 1 + (os.getpid() * 17 + 9) % 232
+    domain = ros_domain
     bag = tmp_path / "killed.mcap"
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     rec = subprocess.Popen([EXE, "record", str(bag), "--domain", str(domain), "--topics", "/chatter_state"],
@@ -224,8 +224,8 @@ def test_writer_refuses_a_path_that_is_not_mcap(tmp_path):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_ctrl_c_or_sigterm_finish_a_complete_file(tmp_path, sig):
-    domain = 1 + (os.getpid() * 19 + int(sig)) % 232
+def test_ctrl_c_or_sigterm_finish_a_complete_file(tmp_path, sig, ros_domain):
+    domain = ros_domain
     bag = tmp_path / "stopped.mcap"
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     rec = subprocess.Popen([EXE, "record", str(bag), "--domain", str(domain), "--topics", "/chatter_state"],

@@ -14,31 +14,44 @@ from pathlib import Path
 
 HANGS_IN_C = '''
 import ctypes
+import subprocess
+import sys
 
 import pytest
 
 
 @pytest.mark.timeout(1)
-def test_stuck_in_a_c_call():
+def test_stuck_in_a_c_call(tmp_path):
+    subprocess.Popen([sys.executable, "-c", "import time; time.sleep(300)", str(tmp_path)])  # no teardown kills it
     mutex = ctypes.create_string_buffer(64)  # zeroed: PTHREAD_MUTEX_INITIALIZER, a normal mutex
     libc = ctypes.CDLL(None)
     libc.pthread_mutex_lock(mutex)
     libc.pthread_mutex_lock(mutex)  # locks itself out: no signal ends this wait
+
+
+def test_the_next_one():
+    assert True
 '''
 
 
-def test_a_test_stuck_in_c_is_dumped_and_ends_the_run(tmp_path: Path):
+def test_a_test_stuck_in_c_is_dumped_fails_and_the_run_goes_on(tmp_path: Path):
     shutil.copy(Path(__file__).with_name("conftest.py"), tmp_path / "conftest.py")
     (tmp_path / "test_hang.py").write_text(HANGS_IN_C)
     (tmp_path / "pytest.ini").write_text("[pytest]\ntimeout = 300\n")
     env = dict(os.environ, CATERPILLAR_TEST_HANG_GRACE="2")
+    base = tmp_path / "base"
     start = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(tmp_path)],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-n", "1", f"--basetemp={base}",
+                           str(tmp_path / "test_hang.py")], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=120)
     took = time.monotonic() - start
-    assert proc.returncode != 0, proc.stdout
+    assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "Timeout (0:00:03)!" in proc.stderr, proc.stderr  # the test's 1 s timeout + 2 s of grace
-    assert "test_stuck_in_a_c_call" in proc.stderr, proc.stderr  # where it was stuck
+    assert 'test_hang.py", line 15 in test_stuck_in_a_c_call' in proc.stderr, proc.stderr  # where it was stuck
+    assert "crashed while running 'test_hang.py::test_stuck_in_a_c_call'" in proc.stdout, proc.stdout
+    assert "1 failed, 1 passed" in proc.stdout, proc.stdout  # the run went on
+    assert "killed 1 process(es) that crashed tests left behind" in proc.stderr, proc.stderr
+    assert subprocess.run(["pgrep", "-f", str(base)], capture_output=True).returncode == 1
     assert took < 60, took
 
 

@@ -93,7 +93,7 @@ def test_scene_draws_every_mass_spring_and_leg_at_the_body_state():
     assert {t["child_frame_id"]: t["translation"]["x"] for t in tf} == pytest.approx({"body": 0.0, "caterpillar": 0.0075})
 
 
-def test_bad_bridge_options_are_one_line_errors(tmp_path):
+def test_bad_bridge_options_are_one_line_errors(tmp_path, ros_domain):
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
@@ -101,7 +101,7 @@ def test_bad_bridge_options_are_one_line_errors(tmp_path):
         for args, needle in ((["--port", "70000"], "--port 70000"), (["--topics", "(", "--port", "0"], "regular expression"),
                              (["--port", str(port)], f"127.0.0.1:{port}")):
             out = subprocess.run([EXE, "foxglove", *args], capture_output=True, text=True, timeout=60,
-                                 env=dict(os.environ, ROS_DOMAIN_ID="231"))
+                                 env=dict(os.environ, ROS_DOMAIN_ID=str(ros_domain)))
             assert out.returncode == 2, (args, out.stderr)
             lines = out.stderr.strip().splitlines()
             assert len(lines) == 1 and needle in lines[0] and "caterpillar foxglove: error:" in lines[0], out.stderr

@@ -198,13 +198,6 @@ def test_venv_is_self_sufficient():
 
 # --- over DDS, across processes -------------------------------------------------------
 
-def _test_domain_id() -> int:
-    domain = os.getpid() % 200 + 20
-    # Fast DDS exits the process (status 1, no exception) for ids >= 233.
-    assert 0 <= domain <= 232, domain
-    return domain
-
-
 _SUBSCRIBER = textwrap.dedent('''
     import json, sys, time
     import rclpy
@@ -234,11 +227,11 @@ _SUBSCRIBER = textwrap.dedent('''
 
 @pytest.mark.ros
 @pytest.mark.timeout(90)
-def test_segment_phase_across_processes():
+def test_segment_phase_across_processes(ros_domain):
     import rclpy
     from rclpy.context import Context
 
-    domain = _test_domain_id()
+    domain = ros_domain
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     child_timeout = 30.0
