@@ -235,8 +235,9 @@ class Probe:
         return future.result()
 
     def close(self) -> None:
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.ctx)
+        from segment_controller.node import close_in_time
+
+        assert close_in_time(self.node, self.ctx, 20.0), "the probe's ROS context did not shut down in 20 s"
 
 
 @pytest.fixture

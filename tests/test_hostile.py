@@ -263,9 +263,20 @@ class Fuzzer:
             while time.monotonic() < end:
                 self.ex.spin_once(timeout_sec=0.01)
 
+    def delivered(self, ticks: int = 200) -> None:
+        """Every sample sent is in its readers' history (acknowledged), and the graph has gone `ticks`
+        ticks on since: every node has taken it, and counted it, before a stop."""
+        from rclpy.duration import Duration
+
+        for topic, pub in self.pubs.items():
+            assert pub.wait_for_all_acked(Duration(seconds=30)), f"fuzzer: {topic} not acknowledged"
+        later = self.tick + ticks
+        self.spin_until(lambda: self.tick >= later)
+
     def close(self) -> None:
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.ctx)
+        from segment_controller.node import close_in_time
+
+        assert close_in_time(self.node, self.ctx, 20.0), "the probe's ROS context did not shut down in 20 s"
 
 
 def _run_id(log_dir: Path, timeout: float = 60.0) -> str:
@@ -424,32 +435,34 @@ def _launch(*args, domain: int, log_dir: Path):
 
 
 @pytest.mark.ros
-def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_every_message(ros_domain, tmp_path):
-    from caterpillar_bringup import config, reference
+def test_lockstep_under_a_hostile_publisher_equals_the_reference_and_counts_every_message(ros_domain, tmp_path,
+                                                                                         capfd):
+    from caterpillar_bringup import api, config, reference
 
     from tests.test_graph import wait_for_line
 
     rng = random.Random(21)
-    # 150 s of model time: about 10 s of wall time at 1,500 ticks/s, long enough for the campaign
-    proc = _launch("--config", "model_ii", "--segments", "5", "--duration", "150", domain=ros_domain, log_dir=tmp_path)
+    # The run lasts as long as the campaign does, however fast the graph goes: it is stopped after it,
+    # and held to the reference at the tick where it stopped.
     fz = Fuzzer(ros_domain)
     try:
-        run_id = fz.run_id = _run_id(tmp_path)
-        wait_for_line(tmp_path / "plant.log", "graph complete", 90)
-        fz.spin_until(lambda: fz.tick >= 100)
-        sent = campaign(fz, rng, run_id, REASONS_LOCKSTEP, 150)
-        malformed(fz, rng, run_id, 40, sent)
-        grips = bad_grips(fz, rng, 12, 5)
-        states = garbage_states_and_diagnostics(fz, rng, 30)
-        assert fz.tick < 13_500, "the run nearly ended before the campaign did: lengthen it"
-        out, err = proc.communicate(timeout=240)
+        with api.Run("model_ii", segments=5, duration=3600, domain=ros_domain, log_dir=tmp_path) as run:
+            run_id = fz.run_id = _run_id(tmp_path)
+            wait_for_line(tmp_path / "plant.log", "graph complete", 90)
+            fz.spin_until(lambda: fz.tick >= 100)
+            sent = campaign(fz, rng, run_id, REASONS_LOCKSTEP, 150)
+            malformed(fz, rng, run_id, 40, sent)
+            grips = bad_grips(fz, rng, 12, 5)
+            states = garbage_states_and_diagnostics(fz, rng, 30)
+            fz.delivered()
+            run.stop()
+            summary = run.wait(timeout=120)
     finally:
         fz.close()
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, err
-    summary = json.loads(out)
-    ref = reference.simulate(config.load("model_ii", {"segments": 5, "duration": 150.0}))
+    err = capfd.readouterr().err
+    assert summary["stopped"] is True and summary["final_tick"] > 1000, summary
+    ticks = summary["final_tick"]
+    ref = reference.simulate(config.load("model_ii", {"segments": 5, "duration": ticks * 0.01}))
     np.testing.assert_allclose(summary["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(summary["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
     _check_counts(tmp_path, summary, sent)

@@ -388,6 +388,8 @@ def test_losing_the_plant_host_stops_every_other_host_within_the_input_timeout(r
         run_on_hosts(tmp_path, ros_domain, "model_ii", 12, 120.0, 3, realtime=realtime, input_timeout=timeout,
                      faults=faults)
     for i in (1, 2):
+        assert i in said and i in ended, (f"host {i} never said why it stopped", said, ended,
+                                          (tmp_path / f"host{i}.log").read_text()[-2000:])
         # the timeout after the plant's last word (it speaks once a second), and a poll period
         assert said[i] <= timeout + 3.0, (said, ended)  # + 2 s for a loaded two-core machine
         assert ended[i] <= said[i] + 10.0, (said, ended)  # then every process stops (no hang)

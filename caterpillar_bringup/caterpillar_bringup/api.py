@@ -26,6 +26,7 @@ stops every process it started. Errors are exceptions carrying what the command 
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -429,8 +430,11 @@ class _Steering:
             return float(res.previous_alpha)
 
     def close(self) -> None:
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.ctx)
+        from segment_controller.node import close_in_time
+
+        if not close_in_time(self.node, self.ctx):
+            print("caterpillar: warning: the steering node's ROS context did not shut down within 5 s; "
+                  "leaving it", file=sys.stderr)
 
 
 def _identity(secure, tls_name, hosts):

@@ -102,6 +102,7 @@ def main(args=None) -> None:
                     node.finish()
                     node.destroy_node()
                 if plant:
+                    plant.report()
                     plant.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

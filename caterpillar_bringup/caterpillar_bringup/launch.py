@@ -277,12 +277,13 @@ class Monitor:
     @property
     def last(self):
         """The newest body state of this run (a BodyState), or None."""
-        if isinstance(self._last, bytes):
+        data = self._last  # read once: the monitor's thread may put a newer state there meanwhile
+        if isinstance(data, bytes):
             from caterpillar_msgs.msg import BodyState
             from rclpy.serialization import deserialize_message
 
-            self._last = deserialize_message(self._last, BodyState)
-        return self._last
+            data = deserialize_message(data, BodyState)
+        return data
 
     def _on_state_bytes(self, data: bytes) -> None:
         head = decode_body_state_head(data)
@@ -338,31 +339,27 @@ class Monitor:
     def stop(self, timeout: float = 5.0) -> None:
         """Stop spinning and shut the context down; a shutdown that hangs in DDS (seen once
         in a multi-host run) is left behind after `timeout` rather than hanging the launcher."""
-        import rclpy
+        from segment_controller.node import close_in_time
 
         self._stopping.set()
         self._thread.join(timeout=2.0)
-
-        def shutdown():
-            self.node.destroy_node()
-            rclpy.try_shutdown(context=self._ctx)
-        th = threading.Thread(target=shutdown, daemon=True)
-        th.start()
-        th.join(timeout)
-        if th.is_alive():
+        if not close_in_time(self.node, self._ctx, timeout):
             print(f"caterpillar launch: warning: the {self.name} node's ROS context did not shut down "
                   f"within {timeout:g} s; leaving it", file=sys.stderr)
 
     def summary(self, control_dt: float) -> dict[str, Any]:
-        ticks = sorted(self.samples)
-        if not ticks:
+        """The run's summary from the states heard so far. A stopped run's graph still runs while this
+        is computed, and states keep arriving: the final state is taken once, and the samples copied."""
+        last, samples = self.last, dict(self.samples)
+        ticks = sorted(n for n in samples if last is None or n <= last.tick)
+        if not ticks or last is None:
             raise LaunchError("the monitor received no body state: nothing to summarise")
         t = np.array(ticks) * control_dt
-        x = np.array([self.samples[n][0] for n in ticks])
-        theta = np.array([self.samples[n][1] for n in ticks])
-        final_x = np.array(self.last.position)
-        final_theta = np.array(self.last.phase)
-        return analysis.summarize(t, x, theta, final_x, final_theta)
+        x = np.array([samples[n][0] for n in ticks])
+        theta = np.array([samples[n][1] for n in ticks])
+        # the tick of the final state: a stopped run ends where it was, and the reference can be run to it
+        return {**analysis.summarize(t, x, theta, np.array(last.position), np.array(last.phase)),
+                "final_tick": int(last.tick)}
 
 
 def pick_domain(seed: int | None = None) -> int:

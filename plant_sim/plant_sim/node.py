@@ -176,6 +176,7 @@ class PlantNode(Node):
         self.heard: set[int] = set()  # segments a phase of this run came from
         self.drops = inputs.Drops()  # refused inputs by reason (foreign: another run's), on /diagnostics
         self.refused_grips = 0
+        self.reported = False  # the end-of-process counts are printed (report)
         self.max_length = params.max_length
         own = [s.topic_name for s in self.phase_subs] + [p.topic_name for p in self.shear_pubs] + [
             self.state_pub.topic_name, self.marker_pub.topic_name] + ([self.clock_pub.topic_name] if self.clock_pub else [])
@@ -236,10 +237,18 @@ class PlantNode(Node):
 
     def finish(self) -> None:
         """At the end of a complete run: the final status (the launcher's summary reads it), the
-        outputs flushed, and the counts on stderr (what was published; what was refused)."""
+        outputs flushed, and the counts (`report`)."""
         self.get_logger().info(f"run complete at tick {self.tick}")
         self._publish_diagnostics()
         self.flush()
+        self.report()
+
+    def report(self) -> None:
+        """At the end of its process, however the run ended: the counts on stderr (what was published;
+        what was refused), which the launcher and the tests read. Once."""
+        if self.reported:
+            return
+        self.reported = True
         print("published " + json.dumps(dict(self.published)), file=sys.stderr, flush=True)
         if self.drops.total or self.refused_grips:
             print("dropped " + json.dumps({"/caterpillar/plant": self.drops.by_topic,
@@ -575,6 +584,7 @@ def main(args=None) -> None:
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 code = exc.code
             finally:
+                node.report()
                 node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -398,6 +398,22 @@ def ros_context(args=None, stop: threading.Event = STOP, domain: int | None = No
         rclpy.try_shutdown()
 
 
+def close_in_time(node, context, timeout: float = 5.0) -> bool:
+    """Destroy `node` and shut its `context` down, in a thread given `timeout` seconds: a shutdown that
+    hangs inside Fast DDS (seen in a multi-host run and in a test's probe) is left behind rather than
+    hanging the caller, whose process ends soon after. True if it finished in time."""
+    import rclpy
+
+    def shutdown():
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+    th = threading.Thread(target=shutdown, name=f"close {node.get_name()}", daemon=True)
+    th.start()
+    th.join(timeout)
+    return not th.is_alive()
+
+
 def make_executor(kind: str):
     """The rclpy executor named `kind` (one of EXECUTORS); "waitset" is this package's own."""
     if kind == "events":

@@ -237,8 +237,10 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
             for i, p in procs.items():
                 if p.poll() not in (None, 0) and all(i != j for _, j in failed):
                     failed.append((time.monotonic(), i))
-            if failed and time.monotonic() - failed[0][0] > 1.5:
-                break  # the first failure and its consequences are in: report
+            # after the first failure, the other hosts see its consequences (a stalled input, a lost plant)
+            # within the input timeout, each on its own: their reasons are in the report, then they stop
+            if failed and time.monotonic() - failed[0][0] > spec.input_timeout + 2.0:
+                break
             if first_done is None and any(p.poll() == 0 for p in procs.values()):
                 first_done = time.monotonic()
             if first_done is not None and time.monotonic() - first_done > 30.0:
