@@ -1,10 +1,11 @@
 # Reproducible environment, build, tests and demo of this repository.
 #
 #   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
-#   make test       pytest on tests/ in TEST_WORKERS (2) worker processes (PYTEST_ARGS="-k foo -x"
+#   make test       pytest on tests/ in TEST_WORKERS (1) worker process (PYTEST_ARGS="-k foo -x"
 #                   passes options through); as root it first installs the Debian packages the
 #                   multi-host tests need (system-deps)
-#   make test-quick the tests that start no nodes and one end-to-end run of each kind (minutes)
+#   make test-quick the tests that start no nodes and one end-to-end run of each kind, in QUICK_WORKERS
+#                   (2) workers: about 2 minutes
 #   make demo       the node graph: Model (ii) crawling, Model (iii) inching (rescaled feedback; DEMO_ARGS="--feedback printed"), recorded, inspected
 #   make colcon     the second build path: colcon build of the four packages into colcon_ws/ (scripts/colcon_build.sh)
 #   make clean      remove build/ install/ colcon_ws/ (keeps .venv)
@@ -27,7 +28,11 @@ SITE       := $(VENV)/lib/python$(PYVER)/site-packages
 ENV        := $(ROOT)/scripts/env.sh
 BUILD      := $(ROOT)/build
 PYTEST_ARGS ?=
-TEST_WORKERS ?= 2
+# A worker process, not pytest's own: a test stuck in C ends its worker and the run goes on
+# (tests/conftest.py). One worker: the graph tests run one at a time, as their real-time and
+# shutdown bounds assume; the node-free tests of test-quick share two.
+TEST_WORKERS ?= 1
+QUICK_WORKERS ?= 2
 DEMO_ARGS   ?=
 # this machine's pip config names local file indexes that lack most projects: one warning each
 PIP_NOISE  := is ignored: it is neither a file nor a directory
@@ -109,7 +114,7 @@ test: setup system-deps
 
 # the tests that start no nodes and one end-to-end run of each kind (tests/conftest.py: QUICK)
 test-quick: setup system-deps
-	$(ENV) $(VPY) -m pytest -n $(TEST_WORKERS) -m "quick or not (ros or slow)" $(PYTEST_ARGS)
+	$(ENV) $(VPY) -m pytest -n $(QUICK_WORKERS) -m "quick or not (ros or slow)" $(PYTEST_ARGS)
 
 demo: setup
 	$(ENV) caterpillar demo --out bags $(DEMO_ARGS)

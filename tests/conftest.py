@@ -95,6 +95,29 @@ def domains():
     return new_domain
 
 
+LOG_TAIL = 12  # lines of each log a failed test shows
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A test that fails shows what its processes said: the last lines of every log and stderr file
+    under its tmp_path (the launcher's --log-dir holds one per node), as a section of its report."""
+    outcome = yield
+    report = outcome.get_result()
+    path = getattr(item, "funcargs", {}).get("tmp_path")
+    if not report.failed or path is None:
+        return
+    logs = sorted(p for p in Path(path).rglob("*") if p.suffix in (".log", ".err") and p.is_file())
+    for log in logs[:40]:
+        try:
+            lines = log.read_text(errors="replace").splitlines()
+        except OSError:
+            continue
+        if lines:
+            report.sections.append((f"{log.relative_to(path)} (last {min(len(lines), LOG_TAIL)} of "
+                                    f"{len(lines)} lines)", "\n".join(lines[-LOG_TAIL:])))
+
+
 _terminal = None  # the run's real stderr, for the dump: fd 2 is pytest's capture file while a test runs
 
 

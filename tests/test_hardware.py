@@ -10,6 +10,7 @@ import pytest
 from plant_sim import protocol as p
 from plant_sim.emulator import RobotEmulator, RobotSpec
 from plant_sim.serial_backend import HardwareError, IncompatibleBoard, LinkLost, SerialBackend
+from segment_controller.period import CAP
 
 
 @pytest.fixture
@@ -224,10 +225,18 @@ import sys  # noqa: E402
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 
 
+def _as_a_board() -> None:
+    """The emulated board stands for a microcontroller, which has a core of its own: on a machine that
+    the tests load (or beside a CPU hog) it must not starve past the link watchdog, as no real board
+    would. As root it runs at a raised priority (nice -10); elsewhere as it is."""
+    if os.geteuid() == 0:
+        os.setpriority(os.PRIO_PROCESS, 0, -10)
+
+
 class EmulatorProcess:
     def __init__(self, *args):
         self.proc = subprocess.Popen([EXE, "emulate-robot", *args], stdout=subprocess.PIPE,
-                                     stderr=subprocess.DEVNULL, text=True)
+                                     stderr=subprocess.DEVNULL, text=True, preexec_fn=_as_a_board)
         self.port = self.proc.stdout.readline().strip()
         if not os.path.realpath(self.port).startswith("/dev/pts/"):
             self.proc.kill()
@@ -345,10 +354,12 @@ def test_with_reconnect_a_board_restarted_mid_run_is_found_again_and_the_run_goe
     with open(bag, "rb") as fh:
         ticks = [m.tick for _, _, _, m in make_reader(fh, decoder_factories=[DecoderFactory()])
                  .iter_decoded_messages(topics=["/caterpillar/body/state"])]
-    gaps = [(a, b) for a, b in zip(ticks, ticks[1:]) if b != a + 1]
+    # a late callback on a busy machine steps a few periods at once (PeriodClock): an outage is longer
+    gaps = [(a, b) for a, b in zip(ticks, ticks[1:]) if b - a > CAP]
     assert len(gaps) == 1 and gaps[0][1] - gaps[0][0] > 100, gaps  # one outage, then the run went on
     assert sum(t < gaps[0][0] for t in ticks) > 100 and sum(t > gaps[0][1] for t in ticks) > 300
     assert reader.info(bag).topics["/caterpillar/segment_0/shear"].count == len(ticks)
+    assert all(b > a for a, b in zip(ticks, ticks[1:]))
 
 
 @pytest.mark.ros

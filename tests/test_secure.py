@@ -240,7 +240,11 @@ def test_a_secure_run_in_parts_with_a_recorder_tool_of_the_run(ros_domain, tmp_p
     first = subprocess.Popen([EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", "4", "--json",
                               "--domain", str(ros_domain), "--run-file", str(run), "--secure", str(certs),
                               "--tls-name", "a", "--discovery-server", server, "--part", "discovery-server",
-                              "--part", "plant", "--part", "monitor", "--log-dir", str(tmp_path / "a")],
+                              "--part", "plant", "--part", "monitor", "--log-dir", str(tmp_path / "a"),
+                              # the plant waits for segments that this test starts only after two other
+                              # processes (the launcher that forgets --secure, the recorder): their start-up
+                              # on a loaded machine is not the plant's discovery, so it may wait long
+                              "--discovery-timeout", "300"],
                              stdout=subprocess.PIPE, stderr=open(tmp_path / "a.err", "wb"), text=True)
     procs = [first]
     try:

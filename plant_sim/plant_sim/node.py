@@ -50,6 +50,7 @@ from caterpillar_msgs.msg import BodyState, SegmentPhase, SegmentShear
 from caterpillar_msgs.srv import SetGrip
 
 from segment_controller import inputs, node as segment_node, wire  # what a node accepts of the exchange messages, and their bytes (pure, shared)
+from segment_controller.period import PeriodClock  # real time: the periods a late callback stands for
 
 from . import chain
 from .backend import BodyReading, SimulatedChain
@@ -193,6 +194,7 @@ class PlantNode(Node):
         # once a second in both modes: the run's state (other hosts' launchers follow the plant by it)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         if self.mode == "realtime":
+            self.period = PeriodClock(self.dt)
             self.create_timer(self.dt, self._realtime_tick, clock=steady)
 
     def _get(self, name):
@@ -410,9 +412,15 @@ class PlantNode(Node):
             if interval > 1.5 * self.dt:
                 rt["late"] += 1
         rt["prev"] = now
+        # the periods since the last callback: a late one (a busy machine) lets the body's time pass as
+        # the wall clock's does, rather than slowing the body down with the load
+        steps = self.period.steps(now)
+        if not steps:
+            return
+        self.tick += steps - 1  # the tick of the state this callback publishes
         # a tick on a phase older than STALE_TICKS periods is a tick the network lost (a cut link, a dead node)
         if min(self.latest_at.values()) < now - STALE_TICKS * self.dt:
-            rt["stale_input_ticks"] += 1
+            rt["stale_input_ticks"] += steps
         theta = np.array([self.latest[k][0] for k in range(self.K)])
         L = np.array([self.latest[k][1] for k in range(self.K)])
         t = self.tick * self.dt
@@ -422,11 +430,11 @@ class PlantNode(Node):
                 self.started = True
             else:
                 self.backend.write(L)
-                self.backend.update(self.dt)
+                self.backend.update(steps * self.dt)
             reading = self.backend.read()
         except LinkLost as exc:  # reconnecting: nothing sensed, nothing published this tick
             reading = None
-            rt["link_down_ticks"] += 1
+            rt["link_down_ticks"] += steps
             if not self.link_down:
                 self.link_down = True
                 self.get_logger().warning(f"tick {self.tick}: {exc}")

@@ -41,6 +41,7 @@ from caterpillar_msgs.msg import SegmentPhase, SegmentShear
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from . import DEFAULT_EXECUTOR, EXECUTORS, inputs, oscillator as osc, signals, wire
+from .period import PeriodClock
 from .errors import ParameterError
 
 # Reliable, and transient-local so a node that starts (or restarts) late still
@@ -180,6 +181,7 @@ class SegmentNode(Node):
         self.create_timer(1.0, self._check_graph, clock=steady)
         self.create_timer(min(0.5, self.timeout / 4), self._check_timeout, clock=steady)
         if self.mode == "realtime":
+            self.period = PeriodClock(self.dt)
             self.create_timer(self.dt, self._realtime_tick, clock=steady)
         self._publish()
 
@@ -309,9 +311,14 @@ class SegmentNode(Node):
     def _realtime_tick(self) -> None:
         if not self.running:  # the body has not started: hold the initial phase (as the reference does)
             return
-        self.theta = osc.step1(self.theta, self.latest["rear"], self.latest["front"], self.latest["shear"], self.dt,
-                               self.params)
-        self.tick += 1
+        # as many periods as went by: a late callback (a busy machine) keeps this oscillator on the wall clock
+        steps = self.period.steps(time.monotonic())
+        if not steps:
+            return
+        rear, front, shear = self.latest["rear"], self.latest["front"], self.latest["shear"]
+        for _ in range(steps):
+            self.theta = osc.step1(self.theta, rear, front, shear, self.dt, self.params)
+        self.tick += steps
         self._publish()
 
     def missing_inputs(self) -> list[str]:
