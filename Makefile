@@ -1,7 +1,7 @@
 # Reproducible environment, build, tests and demo of this repository.
 #
 #   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
-#   make test       pytest on tests/ in TEST_WORKERS (1) worker process (PYTEST_ARGS="-k foo -x"
+#   make test       pytest on tests/, TEST_WORKERS=N in N xdist workers (PYTEST_ARGS="-k foo -x"
 #                   passes options through); as root it first installs the Debian packages the
 #                   multi-host tests need (system-deps)
 #   make test-quick the tests that start no nodes and one end-to-end run of each kind, in QUICK_WORKERS
@@ -28,11 +28,12 @@ SITE       := $(VENV)/lib/python$(PYVER)/site-packages
 ENV        := $(ROOT)/scripts/env.sh
 BUILD      := $(ROOT)/build
 PYTEST_ARGS ?=
-# A worker process, not pytest's own: a test stuck in C ends its worker and the run goes on
-# (tests/conftest.py). One worker: the graph tests run one at a time, as their real-time and
-# shutdown bounds assume; the node-free tests of test-quick share two.
-TEST_WORKERS ?= 1
+# TEST_WORKERS=N runs the tests in N pytest-xdist workers: a test stuck in C then ends its worker,
+# not the run (tests/conftest.py). The default runs them in pytest's own process, one at a time,
+# as the graph tests' real-time and shutdown bounds assume; test-quick shares two workers.
+TEST_WORKERS ?= 0
 QUICK_WORKERS ?= 2
+XDIST = $(if $(filter-out 0,$(TEST_WORKERS)),-n $(TEST_WORKERS))
 DEMO_ARGS   ?=
 # this machine's pip config names local file indexes that lack most projects: one warning each
 PIP_NOISE  := is ignored: it is neither a file nor a directory
@@ -110,7 +111,7 @@ system-deps:
 	@missing=$$(grep -v '^#' $(SYSTEM_PACKAGES) | while read -r cmd pkg _; do 	    [ -n "$$cmd" ] || continue; 	    PATH="$$PATH:/usr/sbin:/sbin" command -v "$$cmd" >/dev/null 2>&1 || echo "$$pkg"; done | sort -u | tr '\n' ' '); 	 if [ -z "$${missing// /}" ]; then exit 0; fi; 	 if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then 	     echo "make: installing Debian packages for the multi-host tests, as root (as rosdep would): $$missing"; 	     export DEBIAN_FRONTEND=noninteractive; 	     apt-get install -y -q $$missing >/dev/null 2>&1 	       || { apt-get update -q >/dev/null && apt-get install -y -q $$missing >/dev/null; }; 	 else 	     echo "make: not root (or no apt-get): the multi-host tests will skip; to run them: apt-get install $$missing"; 	 fi
 
 test: setup system-deps
-	$(ENV) $(VPY) -m pytest -n $(TEST_WORKERS) $(PYTEST_ARGS)
+	$(ENV) $(VPY) -m pytest $(XDIST) $(PYTEST_ARGS)
 
 # the tests that start no nodes and one end-to-end run of each kind (tests/conftest.py: QUICK)
 test-quick: setup system-deps

@@ -5,10 +5,11 @@
 - A test that hangs where pytest-timeout cannot reach it: its signal method interrupts Python
   code only, and a test stuck inside a C call (an rclpy call into Fast DDS in this process, say)
   never sees the alarm. `HANG_GRACE` seconds (env CATERPILLAR_TEST_HANG_GRACE) after the test's
-  timeout, faulthandler prints every thread's stack and ends the process. `make test` runs the
-  tests in pytest-xdist workers, so that ends one worker: its test fails as "crashed", with the
-  stacks above it, a new worker takes the next test, and the run goes on. After the run, what a
-  crashed worker's test left (processes, simulated hosts) is removed.
+  timeout, faulthandler prints every thread's stack and ends the process. In pytest's own process
+  that ends the run, with the stacks; in pytest-xdist workers (`make test TEST_WORKERS=1`,
+  `make test-quick`) it ends one worker: its test fails as "crashed", with the stacks above it,
+  a new worker takes the next test, and the run goes on. After the run, what a crashed worker's
+  test left (processes, simulated hosts) is removed.
 - After the run, the shared memory that Fast DDS processes killed by the tests could not free.
 """
 
@@ -96,6 +97,10 @@ def domains():
 
 
 LOG_TAIL = 12  # lines of each log a failed test shows
+
+# model seconds for a run that its test stops itself: a day, so that no graph, however fast, ends
+# it first (a composed lockstep N = 5 run goes 600 s of model time in about 35 s here)
+UNTIL_STOPPED = 86400
 
 
 @pytest.hookimpl(hookwrapper=True)

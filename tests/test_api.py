@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from caterpillar_bringup import analysis, api, config, reference
+from tests.conftest import UNTIL_STOPPED
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.ros
@@ -67,7 +68,7 @@ def test_the_gait_switch_example_switches_crawling_inching_crawling(ros_domain):
 
 
 def test_the_api_follows_steers_stops_and_refuses(ros_domain, tmp_path):
-    run = api.Run("model_iii", segments=6, duration=600, domain=ros_domain, log_dir=tmp_path,
+    run = api.Run("model_iii", segments=6, duration=UNTIL_STOPPED, domain=ros_domain, log_dir=tmp_path,
                   segment_params={2: {"omega": 3.0}})
     with run:
         samples = []
@@ -97,7 +98,7 @@ def test_the_api_follows_steers_stops_and_refuses(ros_domain, tmp_path):
 
 def test_leaving_the_block_by_an_exception_stops_everything(ros_domain, tmp_path):
     with pytest.raises(ZeroDivisionError):
-        with api.Run("model_ii", segments=5, duration=600, domain=ros_domain, log_dir=tmp_path) as run:
+        with api.Run("model_ii", segments=5, duration=UNTIL_STOPPED, domain=ros_domain, log_dir=tmp_path) as run:
             next(iter(run.follow()))
             1 / 0
     assert not run.running

@@ -22,6 +22,7 @@ import pytest
 
 from tests.foxglove_client import Client, free_port, ros2_decoder
 from tests.test_graph import wait_for_line
+from tests.conftest import UNTIL_STOPPED
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 ROOT = Path(__file__).resolve().parents[1]
@@ -190,7 +191,7 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     port = free_port()
-    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", "600", "--foxglove", str(port),
+    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", str(UNTIL_STOPPED), "--foxglove", str(port),
                         domain=ros_domain, log_dir=tmp_path)
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")
@@ -268,7 +269,7 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
 def test_misbehaving_clients_are_dropped_and_the_graph_runs_on(ros_domain, tmp_path):
     port = free_port()
     bridge = start_bridge(port, ros_domain, "--backlog", "64")
-    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", "600", domain=ros_domain,
+    proc = start_launch("--config", "model_ii", "--segments", "4", "--duration", str(UNTIL_STOPPED), domain=ros_domain,
                         log_dir=tmp_path)
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from caterpillar_bringup import analysis, config, reference
+from tests.conftest import UNTIL_STOPPED
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 pytestmark = pytest.mark.ros
@@ -197,7 +198,7 @@ def test_respawn_restarts_a_dead_segment_and_the_run_equals_the_reference(ros_do
 
 
 def test_ctrl_c_stops_everything(ros_domain, tmp_path):
-    proc = start_launch("--config", "model_ii", "--segments", "6", "--duration", "600", domain=ros_domain,
+    proc = start_launch("--config", "model_ii", "--segments", "6", "--duration", str(UNTIL_STOPPED), domain=ros_domain,
                         log_dir=tmp_path)
     wait_for_line(tmp_path / "plant.log", "graph complete")
     time.sleep(1.0)

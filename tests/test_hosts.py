@@ -25,6 +25,7 @@ from caterpillar_bringup.bag import reader
 from caterpillar_bringup.net import hosts as nethosts
 from caterpillar_bringup.net import sysdeps
 from caterpillar_bringup.runfile import Part, RunFileError, RunSpec, parse_part, split_segments
+from tests.conftest import UNTIL_STOPPED
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 
@@ -404,7 +405,7 @@ def _namespaces_of(pid: int) -> list[str]:
 @pytest.mark.ros
 @needs_hosts()
 def test_ctrl_c_and_a_crashed_launcher_leave_no_hosts_behind(ros_domain, tmp_path):
-    args = [EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", "600", "--hosts", "2",
+    args = [EXE, "launch", "--config", "model_ii", "--segments", "5", "--duration", str(UNTIL_STOPPED), "--hosts", "2",
             "--domain", str(ros_domain), "--json"]
     procs = []
     for sig, name in ((signal.SIGINT, "int"), (signal.SIGKILL, "kill")):
