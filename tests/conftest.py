@@ -34,22 +34,55 @@ _BASE = (int(_RUN[:8], 16) if _RUN else os.getpid() * 37) % 232 // _WORKERS * _W
 HANG_GRACE = float(os.environ.get("CATERPILLAR_TEST_HANG_GRACE", "30"))  # s after a test's pytest-timeout
 
 
+def _children(pid: int) -> set[int]:
+    """Every process below `pid` (children, theirs, ...), read from /proc."""
+    parent: dict[int, int] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                parent[int(entry)] = int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+    below, frontier = set(), {pid}
+    while frontier:
+        frontier = {c for c, p in parent.items() if p in frontier} - below
+        below |= frontier
+    return below
+
+
+def _running(pid: int) -> str | None:
+    """The command (its first words) of a live, not zombie, process; None otherwise."""
+    try:
+        if Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
+            return None
+        words = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        return " ".join(w.decode(errors="replace").rsplit("/", 1)[-1] for w in words[:3] if w)
+    except (OSError, IndexError):
+        return None
+
+
 @pytest.fixture(autouse=True)
 def _no_process_outlives_its_test(request):
-    """Every exit path leaves no process behind: what still runs with the test's tmp_path on
-    its command line (a launcher's node processes carry its log folder and parameters file)
-    is killed after the test and named on the terminal. A test that kills only a launcher
-    (SIGKILL) orphans its nodes; one such composed run was found still running an hour on."""
+    """Every exit path leaves no process behind, and each is named on the terminal: what this test
+    started (a process below the test's own that was not there before it) and what still runs with
+    the test's tmp_path on its command line (a launcher's node processes carry its log folder and
+    parameters file, and outlive a launcher that a test SIGKILLs; one such composed run was found
+    still running an hour on). A Foxglove bridge that did not stop on its Ctrl-C once stayed for
+    the rest of a run, and the Ctrl-C tests after it failed."""
     path = str(request.getfixturevalue("tmp_path")) if "tmp_path" in request.fixturenames else None
+    before = _children(os.getpid())
     yield
-    if path is None:
-        return
-    left = subprocess.run(["pgrep", "-f", "--", path], capture_output=True, text=True).stdout.split()
-    left = [pid for pid in left if int(pid) != os.getpid()]
+    left = _children(os.getpid()) - before
+    if path is not None:
+        left |= {int(p) for p in subprocess.run(["pgrep", "-f", "--", path], capture_output=True,
+                                                text=True).stdout.split()}
+    left = {p: name for p in left - {os.getpid()} if (name := _running(p)) is not None}
     if left:
-        subprocess.run(["kill", "-KILL", *left], capture_output=True)
+        names = sorted(set(left.values()))
+        subprocess.run(["kill", "-KILL", *map(str, left)], capture_output=True)
         if _terminal is not None:
-            _terminal.write(f"\n{request.node.nodeid}: killed {len(left)} process(es) it left behind\n")
+            _terminal.write(f"\n{request.node.nodeid}: killed {len(left)} process(es) it left behind: "
+                            f"{', '.join(names)[:300]}\n")
             _terminal.flush()
 
 

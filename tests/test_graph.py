@@ -370,6 +370,7 @@ def test_realtime_run_moves_forward_with_an_anterograde_wave(ros_domain, tmp_pat
     assert s["distance_cm"] > 0.5
     assert s["phase_lag_rad"] > 1.0 and np.mean(s["pair_lags_rad"]) > 0
     rt = s["realtime"]
-    # 25 s of wall time at 100 Hz: every tick either ran or was counted missed
-    assert rt["ticks"] >= 2000 and abs(rt["ticks"] + rt["missed"] - 2500) <= 50, rt
+    # 25 s of wall time at 100 Hz: the ticks follow the wall clock (a late callback steps the periods it
+    # missed, and counts them missed), whatever the load
+    assert abs(rt["ticks"] - 2500) <= 50 and 0 <= rt["missed"] < rt["ticks"], rt
     assert rt["jitter_max_ms"] >= rt["jitter_p99_ms"] >= rt["jitter_p50_ms"] >= 0

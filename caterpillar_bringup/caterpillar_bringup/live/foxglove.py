@@ -54,7 +54,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from segment_controller import node as segment_node
+from segment_controller import DEFAULT_EXECUTOR, node as segment_node
 from segment_controller.wire import header_stamp_ns
 
 from ..bag import schema as ros2msg
@@ -682,14 +682,14 @@ def run(*, host: str = "127.0.0.1", port: int = 8765, domain: int | None = None,
     with segment_node.ros_context(["foxglove", "--ros-args", *ros_args] if ros_args else ["foxglove"], STOP, domain):
         bridge = Bridge(host=host, port=port, topics=topics, time_mode=time_mode, scene_rate=scene_rate,
                         client_publish=client_publish, backlog=backlog)
-        from rclpy.experimental import EventsExecutor
-
-        ex = EventsExecutor()
+        # the project's executor, as every node process's: rclpy 7.1.6's EventsExecutor here sometimes
+        # never came back from spin_once once the graph had gone quiet, and Ctrl-C could not stop the bridge
+        ex = segment_node.make_executor(DEFAULT_EXECUTOR)
         ex.add_node(bridge)
         print(f"{READY}{bridge.url()}: in Foxglove, Open connection > Foxglove WebSocket > "
               f"{bridge.url()}", file=out, flush=True)
         try:
-            while rclpy.ok() and not STOP.is_set():  # not spin(): EventsExecutor.spin() swallows exceptions
+            while rclpy.ok() and not STOP.is_set():
                 ex.spin_once(timeout_sec=0.02)
                 bridge.handle_requests()
         finally:
