@@ -28,10 +28,9 @@ SITE       := $(VENV)/lib/python$(PYVER)/site-packages
 ENV        := $(ROOT)/scripts/env.sh
 BUILD      := $(ROOT)/build
 PYTEST_ARGS ?=
-# TEST_WORKERS=N runs the tests in N pytest-xdist workers: a test stuck in C then ends its worker,
-# not the run (tests/conftest.py). The default runs them in pytest's own process, one at a time,
-# as the graph tests' real-time and shutdown bounds assume; test-quick shares two workers.
-TEST_WORKERS ?= 0
+# The tests run in TEST_WORKERS pytest-xdist workers (0: in pytest's own process, one at a time).
+# A test stuck in C then ends its worker, not the run (tests/conftest.py).
+TEST_WORKERS ?= 2
 QUICK_WORKERS ?= 2
 XDIST = $(if $(filter-out 0,$(TEST_WORKERS)),-n $(TEST_WORKERS))
 DEMO_ARGS   ?=

@@ -90,6 +90,7 @@ def _no_process_outlives_its_test(request):
 QUICK = {
     "test_graph.py::test_lockstep_graph_equals_the_reference_integrator[model_ii-4-3.0]",
     "test_graph.py::test_realtime_run_moves_forward_with_an_anterograde_wave",
+    "test_graph.py::test_ctrl_c_stops_everything[as a background job]",
     "test_hosts.py::test_lockstep_across_three_hosts_equals_the_reference[model_ii-0.0]",
     "test_replay.py::test_replay_is_complete_and_keeps_the_timing",
     "test_hardware.py::test_corrupted_bytes_on_the_line_are_counted_and_the_run_goes_on",

@@ -33,9 +33,15 @@ def launch(*args, domain: int, log_dir: Path, timeout: float = 240, check: bool 
     return out
 
 
-def start_launch(*args, domain: int, log_dir: Path):
+def start_launch(*args, domain: int, log_dir: Path, **popen):
     cmd = [EXE, "launch", "--domain", str(domain), "--log-dir", str(log_dir), "--json", *args]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+
+
+def _as_a_background_job() -> None:
+    """What a shell without job control (a script's `cmd &`, a CI step) does to a job it starts."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGQUIT, signal.SIG_IGN)
 
 
 def wait_for_line(path: Path, needle: str, timeout: float = 60.0) -> None:
@@ -197,9 +203,14 @@ def test_respawn_restarts_a_dead_segment_and_the_run_equals_the_reference(ros_do
     np.testing.assert_allclose(graph["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
 
 
-def test_ctrl_c_stops_everything(ros_domain, tmp_path):
+@pytest.mark.parametrize("started", ["from a terminal", "as a background job"])
+def test_ctrl_c_stops_everything(ros_domain, tmp_path, started):
+    """SIGINT stops the launcher and every node, also when it was started with SIGINT ignored, as a
+    script's background job is: Python then has no KeyboardInterrupt, and the nodes would inherit
+    the ignored SIGINT that the launcher stops them with."""
+    popen = {"preexec_fn": _as_a_background_job} if started == "as a background job" else {}
     proc = start_launch("--config", "model_ii", "--segments", "6", "--duration", str(UNTIL_STOPPED), domain=ros_domain,
-                        log_dir=tmp_path)
+                        log_dir=tmp_path, **popen)
     wait_for_line(tmp_path / "plant.log", "graph complete")
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from segment_controller import DEFAULT_EXECUTOR, EXECUTORS
+from segment_controller import DEFAULT_EXECUTOR, EXECUTORS, signals
 
 from . import analysis, config, reference
 
@@ -418,8 +418,6 @@ def cmd_emulate_robot(args: argparse.Namespace) -> int:
                     angle_max=2 * cfg.A * cfg.L_bar / radius)  # L from L_bar down to L_bar (1 - 2A)
     import signal
 
-    from segment_controller import signals
-
     emu = RobotEmulator(RobotSpec(**spec), link=args.link)
     signals.stop_on(emu._stop, (signal.SIGTERM,))  # like Ctrl-C: close the pty, remove the link
     print(emu.port, flush=True)
@@ -735,6 +733,7 @@ def json_stdout_only():
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    signals.interruptible()  # Ctrl-C and `kill -INT` stop every command, a script's background job too
     args = build_parser().parse_args(argv)
     try:
         with json_stdout_only() if getattr(args, "json", False) else contextlib.nullcontext():

@@ -21,6 +21,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from segment_controller import signals
 
 from .bag.errors import BagError
 from .bag.writer import BagWriter, INFINITE
@@ -109,6 +110,7 @@ def main(args=None) -> None:
     ap.add_argument("--regex", help=f"record topics matching this regex (default {DEFAULT_REGEX})")
     ap.add_argument("--flush-period", type=float, default=0.5, help="seconds between chunk flushes")
     opts = ap.parse_args(remove_ros_args(args=argv)[1:])
+    signals.interruptible()
     rclpy.init(args=argv)
     node = None
     try:

@@ -35,3 +35,17 @@ def stop_on(event: threading.Event, signals=(signal.SIGINT, signal.SIGTERM)) -> 
     """Install `setter(event)` for `signals`; returns the previous handlers, to put back."""
     handler = setter(event)
     return {sig: signal.signal(sig, handler) for sig in signals}
+
+
+def interruptible() -> None:
+    """SIGINT stops this process even when it was started with SIGINT ignored.
+
+    A shell without job control starts a background job (`cmd &` in a script, a CI
+    runner's step) with SIGINT and SIGQUIT ignored, and Python then installs no
+    KeyboardInterrupt handler. The project's processes are stopped by SIGINT, by a user's
+    Ctrl-C or `kill -INT` and by the launcher stopping its children, so each one takes it
+    back, as `ros2 launch` does; a handler of its own that a process already has is kept.
+    Call it from the main thread, first thing.
+    """
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
