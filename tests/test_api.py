@@ -52,7 +52,7 @@ def test_two_runs_at_once_each_equal_the_reference(domains):
 
 
 def test_a_live_sigma_sweep_changes_the_lag_per_step(ros_domain):
-    # 30 s steps: the change lands up to several model seconds late in a fast lockstep run (printed)
+    # each step lasts 30 s of model time from the tick its change had landed by
     out = example("sigma_sweep.py", "--step", "30", "--sigma", "0.2", "1.2", "--domain", str(ros_domain))
     lags = [float(v) for v in re.findall(r"sigma [\d.]+: rear-to-front lag (-?[\d.]+) rad", out)]
     assert len(lags) == 2, out

@@ -129,25 +129,32 @@ def test_a_run_split_into_parts_equals_the_reference(ros_domain, tmp_path):
 @pytest.mark.ros
 def test_a_node_of_another_run_is_never_integrated_and_fails_naming_the_run(ros_domain, tmp_path):
     """A segment started from an old run file, on the same domain, next to a whole run."""
+    from caterpillar_bringup import api
+
+    from tests.test_graph import wait_for_line
+
     old = tmp_path / "old.yaml"
-    common = ["--config", "model_iii", "--segments", "6", "--domain", str(ros_domain)]
-    stray = _start(*common, "--duration", "30", "--run-file", str(old), "--part", "segments=2",
-                   "--discovery-timeout", "12", "--log-dir", str(tmp_path / "old"), log=tmp_path / "old.log")
+    stray = _start("--config", "model_iii", "--segments", "6", "--domain", str(ros_domain), "--duration", "30",
+                   "--run-file", str(old), "--part", "segments=2", "--discovery-timeout", "12",
+                   "--log-dir", str(tmp_path / "old"), log=tmp_path / "old.log")
     try:
         _wait_for(old)
-        # 20 s of model time, several seconds of wall time at the default layout's rate: long enough for
-        # this run's plant to match the stray's writer and hear it (a 4 s run was over in under a second)
-        out = subprocess.run([EXE, "launch", *common, "--duration", "20", "--json", "--log-dir", str(tmp_path / "run")],
-                             capture_output=True, text=True, timeout=180)
-        assert out.returncode == 0, out.stderr
-        stray.wait(timeout=60)
+        old_id = RunSpec.load(old).run_id
+        # The run goes on until the stray has given up on its own plant (its discovery timeout, having
+        # heard this run's instead) and this run's plant has refused the stray's phase, however fast the
+        # graph goes; it is stopped then and held to the reference at the tick where it stopped.
+        with api.Run("model_iii", segments=6, duration=UNTIL_STOPPED, domain=ros_domain,
+                     log_dir=tmp_path / "run") as run:
+            stray.wait(timeout=120)
+            wait_for_line(tmp_path / "run" / "plant.log", f"foreign, from run '{old_id}'", 60)
+            run.stop()
+            graph = run.wait(timeout=120)
     finally:
         _reap(stray)
-    graph = json.loads(out.stdout)
-    ref = reference.simulate(config.load("model_iii", {"segments": 6, "duration": 20.0}))
-    np.testing.assert_allclose(graph["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
-    old_id = RunSpec.load(old).run_id
-    assert f"foreign, from run '{old_id}'" in (tmp_path / "run" / "plant.log").read_text()
+    assert graph["stopped"] is True and graph["final_tick"] > 0, graph
+    dt = config.load("model_iii").control_dt
+    cfg = config.load("model_iii", {"segments": 6, "duration": graph["final_tick"] * dt})
+    np.testing.assert_allclose(graph["final_phases"], reference.simulate(cfg).final_theta[0], rtol=0, atol=1e-9)
     err = (tmp_path / "old.log").read_text()
     assert stray.returncode != 0
     assert f"never heard the plant /caterpillar/plant of run '{old_id}'" in err, err

@@ -116,11 +116,30 @@ def test_replay_is_complete_and_keeps_the_timing(ros_domain):
     assert proc.returncode == 0, proc.stderr.read()
     ticks = [t for _, t in arrivals]
     assert sorted(ticks) == list(range(1001))  # every body state, once
-    # ticks 500..1000 were recorded over 5 s; at rate 2 they arrive over about 2.5 s
-    # (the first ticks may come as a burst while the subscription matches: transient-local history)
-    at = {tick: t for t, tick in arrivals}
-    span = at[1000] - at[500]
-    assert 2.0 < span < 3.2, span
+    # A replay paced at `rate` delivers tick k at its start + (recorded log time of k) / rate, and the
+    # probe takes it later by its own delays only: the earliest offset (arrival - log time / rate) of
+    # a late window equals the earliest of an early one, however busy this machine is, as long as
+    # some message of each window is taken promptly. The early window comes after the burst of the
+    # first ticks (transient-local history, delivered as the subscription matches). A replay 5 % off
+    # its rate drifts by 0.07 s over these 3 s of recording (1.5 s at rate 2); a quiet run, by 0.0001 s.
+    logged = _log_times(REF, "/caterpillar/body/state")
+    offset = {tick: t - logged[tick] / rate for t, tick in arrivals}
+    early = min(offset[k] for k in range(600, 700))
+    late = min(offset[k] for k in range(900, 1001))
+    assert logged[1000] - logged[600] == pytest.approx(4.0, abs=0.05)  # 0.01 s a tick, as recorded
+    assert abs(late - early) < 0.06, (early, late)
+
+
+def _log_times(path: Path, topic: str) -> dict[int, float]:
+    """Tick -> log time (s) of `topic`'s messages in `path`, read with the mcap library."""
+    from mcap.reader import make_reader
+    from rclpy.serialization import deserialize_message
+
+    from caterpillar_msgs.msg import BodyState
+
+    with open(path, "rb") as f:
+        return {deserialize_message(m.data, BodyState).tick: m.log_time / 1e9
+                for _, _, m in make_reader(f).iter_messages(topics=[topic])}
 
 
 def test_live_tools_on_a_looping_replay(ros_domain, tmp_path):
