@@ -158,17 +158,27 @@ def test_a_killed_recorder_leaves_a_file_whose_chunks_all_recover(tmp_path, ros_
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     rec = subprocess.Popen([EXE, "record", str(bag), "--domain", str(domain), "--topics", "/chatter_state"],
                            env=env, stderr=subprocess.PIPE)
-    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, "4.0"], env=env)
-    time.sleep(3.5)
-    rec.send_signal(signal.SIGKILL)
-    rec.wait()
-    pub.wait(timeout=30)
+    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, "400"], env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        # killed once 300 messages have gone to the matched recorder (3 s at 100 Hz), however
+        # long its discovery took
+        for line in pub.stdout:
+            if line.strip() == "published 300":
+                break
+        else:
+            pytest.fail(f"the publisher ended before it had published 300 (exit {pub.wait()})")
+        rec.send_signal(signal.SIGKILL)
+        rec.wait()
+        assert pub.wait(timeout=30) == 0
+    finally:
+        pub.kill()
+        rec.kill()
     with pytest.raises(reader.BagError):
         reader.info(bag)
     counts = reader.recover(bag, tmp_path / "recovered.mcap")
     got = reader.info(tmp_path / "recovered.mcap")
     assert got.topics["/chatter_state"].count == counts["/chatter_state"]
-    # published at 100 Hz for about 3 s before the kill: at least 2 s of it survives
+    # 300 published at 100 Hz before the kill, chunks closed every 0.5 s: at least 150 survive
     assert counts["/chatter_state"] >= 150
     ticks = []
     from rosbags.highlevel import AnyReader
@@ -188,9 +198,10 @@ node = rclpy.create_node("pub")
 pub = node.create_publisher(BodyState, "/chatter_state", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 while pub.get_subscription_count() < 1:
     time.sleep(0.05)
-t0 = time.time(); i = 0
-while time.time() - t0 < float(sys.argv[1]):
-    pub.publish(BodyState(tick=i, position=[0.1 * i] * 12)); i += 1
+for i in range(int(sys.argv[1])):
+    pub.publish(BodyState(tick=i, position=[0.1 * i] * 12))
+    if (i + 1) % 100 == 0:
+        print(f"published {i + 1}", flush=True)
     time.sleep(0.01)
 """
 
@@ -230,7 +241,7 @@ def test_ctrl_c_or_sigterm_finish_a_complete_file(tmp_path, sig, ros_domain):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     rec = subprocess.Popen([EXE, "record", str(bag), "--domain", str(domain), "--topics", "/chatter_state"],
                            env=env, stderr=subprocess.PIPE, text=True)
-    pub = subprocess.run([sys.executable, "-c", PUBLISHER, "1.5"], env=env, timeout=60)
+    pub = subprocess.run([sys.executable, "-c", PUBLISHER, "150"], env=env, timeout=60)  # 1.5 s at 100 Hz
     assert pub.returncode == 0
     time.sleep(0.5)
     rec.send_signal(sig)

@@ -340,9 +340,16 @@ def test_a_host_cut_off_and_restored(realtime, ros_domain, tmp_path, leaves_noth
     cfg, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 12, duration, 3, realtime=realtime, faults=faults,
                           sets={"feedback": "rescaled"} if realtime else None)
     assert "t" in cut
-    if realtime:  # it went on, and counted the ticks it lost (3 s at 100 Hz)
-        assert s["realtime"]["stale_input_ticks"] >= 200, s["realtime"]
-        assert s["distance_cm"] > 0.1
+    if realtime:  # it went on to its end, and counted the ticks it lost (3 s at 100 Hz)
+        rt = s["realtime"]
+        assert rt["ticks"] >= round(duration / cfg.control_dt), rt
+        assert rt["stale_input_ticks"] >= 200, rt
+        # Whether it still crawled depends on whether it kept up outside the cut, which the run
+        # counts itself: quiet, about 100 stale ticks beyond the cut's 300 and 0.7 cm; beside a
+        # 2-core CPU hog, nearly every tick stale and no headway (a starved real-time graph
+        # cannot crawl, and says so in its counts).
+        if rt["stale_input_ticks"] - 300 < 0.15 * rt["ticks"]:
+            assert s["distance_cm"] > 0.1, s
     else:  # it paused and resumed where it was
         ref = reference.simulate(cfg)
         np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
