@@ -15,6 +15,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -196,10 +197,19 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")
         client = Client(port)
-        client.pump(2.0)
-        client.send({"op": "getParameters", "parameterNames": [], "id": "all"})
-        client.pump(20, until=lambda: client.ops("parameterValues"))
-        values = {p["name"]: p["value"] for p in client.ops("parameterValues")[0]["parameters"]}
+        # asked until the bridge has discovered every node (the plant's graph can be complete
+        # before the bridge's is, on a busy machine)
+        nodes = ["/caterpillar/plant"] + [f"/caterpillar/segment_{i}" for i in range(3)]
+        deadline = time.monotonic() + 60
+        while True:
+            asked = len(client.ops("parameterValues"))
+            client.send({"op": "getParameters", "parameterNames": [], "id": "all"})
+            client.pump(20, until=lambda: len(client.ops("parameterValues")) > asked)
+            values = {p["name"]: p["value"] for p in client.ops("parameterValues")[-1]["parameters"]}
+            if all(any(name.startswith(n + ".") for name in values) for n in nodes):
+                break
+            assert time.monotonic() < deadline, f"after 60 s the bridge knew only {sorted(values)}"
+            client.pump(0.5)
         # table 1's values, and Model (ii)'s legs resampled to 4 masses as the README says (mass i takes
         # the leg of mass round(11 i / 3) of 1 0 0 1 1 1 1 0 0 1 1 0; the head none): legs on masses 0, 1
         twelve = [1, 0, 0, 1, 1, 1, 1, 0, 0, 1, 1, 0]

@@ -289,6 +289,14 @@ def _kill_segment(index: int, run_dir: Path) -> int:
     raise AssertionError(f"no process hosts segment {index}")
 
 
+def _kept_up(realtime: dict, fault_ticks: int = 0) -> bool:
+    """Whether a real-time run kept up, by its own count: at most a quarter of its ticks had a
+    stale input beyond the ticks its fault took away. A starved real-time graph (beside a
+    2-core CPU hog nearly every tick is stale) cannot hold a gait, and says so in this count:
+    what it shows about the gait is then the machine's, not the controller's."""
+    return realtime["stale_input_ticks"] - fault_ticks <= 0.25 * realtime["ticks"]
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 @needs_hosts()
@@ -303,8 +311,12 @@ def test_a_killed_segment_respawns_and_the_body_reentrains(ros_domain, tmp_path,
     log = (tmp_path / "host1.log").read_text()
     assert "segment_5 on host 1 (10.77.0.2) exited with status -9; respawning" in log, log
     assert "resumed at tick" in (tmp_path / "host1" / "segment_5.log").read_text()
-    # re-entrained: the last quarter is the converged anterograde wave again
-    assert s["distance_cm"] > 0.3 and s["phase_lag_rad"] > 1.0 and np.mean(s["pair_lags_rad"]) > 0
+    rt = s["realtime"]
+    assert rt["ticks"] >= 3000, rt  # it went on to its end
+    # re-entrained: the last quarter is the converged anterograde wave again; asked of a run
+    # that kept up (quiet: 460 of 3,000 ticks stale; beside a 2-core CPU hog up to 1,600)
+    if _kept_up(rt):
+        assert s["distance_cm"] > 0.3 and s["phase_lag_rad"] > 1.0 and np.mean(s["pair_lags_rad"]) > 0, s
 
 
 @pytest.mark.ros
@@ -344,11 +356,9 @@ def test_a_host_cut_off_and_restored(realtime, ros_domain, tmp_path, leaves_noth
         rt = s["realtime"]
         assert rt["ticks"] >= round(duration / cfg.control_dt), rt
         assert rt["stale_input_ticks"] >= 200, rt
-        # Whether it still crawled depends on whether it kept up outside the cut, which the run
-        # counts itself: quiet, about 100 stale ticks beyond the cut's 300 and 0.7 cm; beside a
-        # 2-core CPU hog, nearly every tick stale and no headway (a starved real-time graph
-        # cannot crawl, and says so in its counts).
-        if rt["stale_input_ticks"] - 300 < 0.15 * rt["ticks"]:
+        # it still crawled, if it kept up outside the cut (quiet: about 100 stale ticks beyond
+        # the cut's 300, and 0.7 cm)
+        if _kept_up(rt, fault_ticks=300):
             assert s["distance_cm"] > 0.1, s
     else:  # it paused and resumed where it was
         ref = reference.simulate(cfg)

@@ -138,15 +138,22 @@ class Calls:
             return future.result()
 
     def call_many(self, calls: list[tuple[Any, str, Any]], timeout: float = CALL_TIMEOUT) -> list[Any]:
-        """Several calls in flight at once; an unanswered one gives None."""
+        """Several calls in flight at once; one unanswered within the timeout gives None.
+
+        A service not yet discovered (a client made just now, a node that has just started)
+        is called once it is, within the same timeout."""
         with self.lock:
-            futures = []
-            for srv_type, name, request in calls:
-                client = self._client(srv_type, name)
-                futures.append((client, client.call_async(request) if client.service_is_ready() else None))
+            clients = [(self._client(srv_type, name), request) for srv_type, name, request in calls]
+            futures: list[Any] = [None] * len(clients)
             end = time.monotonic() + timeout
-            while time.monotonic() < end and any(f is not None and not f.done() for _, f in futures):
+            while True:
+                for i, (client, request) in enumerate(clients):
+                    if futures[i] is None and client.service_is_ready():
+                        futures[i] = client.call_async(request)
+                if time.monotonic() >= end or all(f is not None and f.done() for f in futures):
+                    break
                 self.ex.spin_once(timeout_sec=0.02)
+            futures = [(client, f) for (client, _), f in zip(clients, futures)]
             out = []
             for client, f in futures:
                 if f is not None and not f.done():
