@@ -247,6 +247,7 @@ def test_parameters_and_set_grip_from_a_client(ros_domain, tmp_path):
         finally:
             probe.close()
         # set_grip from the service panel: a CDR request written by rosbags, not by rclpy
+        client.pump(30, until=lambda: "/caterpillar/set_grip" in client.services)  # advertised once discovered
         service = client.services["/caterpillar/set_grip"]
         store = get_typestore(Stores.EMPTY)
         for part, key in (("request", "SetGrip_Request"), ("response", "SetGrip_Response")):
@@ -330,7 +331,7 @@ def test_misbehaving_clients_are_dropped_and_the_graph_runs_on(ros_domain, tmp_p
         good.pump(90, until=bridge_counts)
         assert bridge_counts(), "the slow client never filled its outbox"
         tick = max(decode_state(p).tick for _, p in good.of(sub))
-        good.pump(3.0)
+        good.pump(30, until=lambda: max(decode_state(p).tick for _, p in good.of(sub)) > tick + 50)
         assert max(decode_state(p).tick for _, p in good.of(sub)) > tick + 50  # and the run goes on
         assert proc.poll() is None
         for c in (rude, good):
@@ -372,7 +373,7 @@ def test_clients_publish_only_where_allowed(ros_domain):
             {"id": 2, "topic": "/caterpillar/segment_1/shear", "encoding": "cdr",
              "schemaName": "caterpillar_msgs/msg/SegmentShear"},
             {"id": 3, "topic": "/somewhere", "encoding": "cdr", "schemaName": "std_msgs/msg/String"}]})
-        client.pump(3.0, until=lambda: len(client.ops("status")) >= 2)
+        client.pump(30, until=lambda: len(client.ops("status")) >= 2)
         store = get_typestore(Stores.ROS2_JAZZY)
         P = store.types["geometry_msgs/msg/PointStamped"]
         H, T = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
@@ -380,15 +381,14 @@ def test_clients_publish_only_where_allowed(ros_domain):
         data = store.serialize_cdr(P(header=H(stamp=T(sec=1, nanosec=2), frame_id="world"), point=Pt(x=0.25, y=0.5, z=0.0)),
                                    P.__msgtype__)
         probe.spin_until(lambda: probe.node.count_publishers("/clicked_point") > 0, timeout=20)
-        for _ in range(20):
+        deadline = time.monotonic() + 30  # sent until one arrives: the bridge's writer matches our reader in time
+        while not got and time.monotonic() < deadline:
             client.ws.send(b"\x01" + (1).to_bytes(4, "little") + data)
             probe.spin_until(lambda: True, timeout=0.1)
             probe.ex.spin_once(timeout_sec=0.1)
-            if got:
-                break
         assert got and got[0].point.x == 0.25 and got[0].header.frame_id == "world"
         client.ws.send(b"\x01" + (2).to_bytes(4, "little") + b"\x00\x01\x00\x00junk")
-        client.pump(0.5)
+        client.pump(30, until=lambda: len(client.ops("status")) >= 2)
         status = " | ".join(o["message"] for o in client.ops("status"))
         assert "/caterpillar/segment_1/shear" in status and "never publish" in status, status
         assert "/somewhere" in status and "may publish only" in status, status
