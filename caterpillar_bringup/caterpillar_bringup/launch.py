@@ -409,7 +409,7 @@ def default_compose(n_segments: int, realtime: bool, literal: bool) -> bool:
     lockstep tick waits for two hops (the plant's shears out, the phases back); between
     processes each is a shared-memory push, a semaphore post and two wake-ups, in one
     process Fast DDS hands the sample to the reader directly. Measured here (2 cores,
-    Model ii, lockstep, WaitSetExecutor, bench/graph.py and interleaved runs, session 7):
+    Model ii, lockstep, WaitSetExecutor, bench/graph.py and interleaved runs):
     N = 4: 1,896 ticks/s composed against 1,057 in two processes; N = 12: 669-810 against
     432; N = 24: 408 against 249; N = 48: 159-182 against 132; N = 96: 72-80 against 58-68.
     Real time is not composed (the plant's timer would share one thread with every segment's)."""

@@ -3,7 +3,7 @@
 Reliable delivery repairs a lost sample only when the writer's next heartbeat reaches
 the reader. With Fast DDS's defaults (a heartbeat every 3 s, NACK response and
 suppression delays) a lockstep run under 10 % loss stalls for seconds at nearly every
-tick, past the input timeout (measured: ../shared/ROS_WHEELS.md). The profile makes
+tick, past the input timeout. The profile makes
 the writers heartbeat every `heartbeat_ms` while samples are unacknowledged and
 answer NACKs at once, and the readers acknowledge at once.
 """
