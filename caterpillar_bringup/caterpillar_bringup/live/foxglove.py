@@ -153,9 +153,8 @@ class Calls:
                 if time.monotonic() >= end or all(f is not None and f.done() for f in futures):
                     break
                 self.ex.spin_once(timeout_sec=0.02)
-            futures = [(client, f) for (client, _), f in zip(clients, futures)]
             out = []
-            for client, f in futures:
+            for (client, _), f in zip(clients, futures):
                 if f is not None and not f.done():
                     client.remove_pending_request(f)
                 out.append(f.result() if f is not None and f.done() else None)
