@@ -40,6 +40,7 @@ class Client:
         self.json_ops: list[dict] = []
         self.messages: list[tuple[int, int, bytes]] = []  # (subscription id, log time, payload)
         self.times: list[int] = []
+        self.subscribed: dict[int, tuple[str | None, int | None]] = {}  # id -> (topic, channel; None: unadvertised)
         self.service_responses: list[tuple[int, int, str, bytes]] = []
         self._next = 1
 
@@ -65,9 +66,15 @@ class Client:
             elif op["op"] == "advertise":
                 for ch in op["channels"]:
                     self.channels[ch["id"]] = ch
+                    for sid, (topic, cid) in self.subscribed.items():
+                        if cid is None and topic == ch["topic"]:  # a topic advertised again: as Foxglove does,
+                            self._subscribe(sid, ch["id"])  # subscribe to it anew
             elif op["op"] == "unadvertise":
                 for cid in op["channelIds"]:
                     self.channels.pop(cid, None)
+                    for sid, (topic, c) in self.subscribed.items():
+                        if c == cid:
+                            self.subscribed[sid] = (topic, None)
             elif op["op"] == "advertiseServices":
                 for s in op["services"]:
                     self.services[s["name"]] = s
@@ -94,10 +101,16 @@ class Client:
         self.ws.send(json.dumps(op))
 
     def subscribe(self, channel_id: int) -> int:
+        """Subscribe to a channel, and to its topic's new channel if it is advertised again."""
         sid = self._next
         self._next += 1
-        self.send({"op": "subscribe", "subscriptions": [{"id": sid, "channelId": channel_id}]})
+        self._subscribe(sid, channel_id)
         return sid
+
+    def _subscribe(self, sid: int, channel_id: int) -> None:
+        topic = self.channels[channel_id]["topic"] if channel_id in self.channels else None
+        self.subscribed[sid] = (topic, channel_id)
+        self.send({"op": "subscribe", "subscriptions": [{"id": sid, "channelId": channel_id}]})
 
     def of(self, sid: int) -> list[tuple[int, bytes]]:
         return [(t, p) for s, t, p in self.messages if s == sid]

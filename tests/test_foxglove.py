@@ -442,3 +442,64 @@ def test_the_committed_layout_is_what_layout_py_builds():
     committed = json.loads((ROOT / "docs" / "foxglove_layout.json").read_text())
     assert committed == layout.build(), "regenerate: scripts/env.sh python -m caterpillar_bringup.live.layout"
     assert {"/caterpillar/scene", "/caterpillar/body/state", "/diagnostics"} <= layout.topics_in(committed)
+
+
+def test_a_channel_refused_as_it_was_advertised_is_advertised_again(ros_domain):
+    """The SDK sends a client a channel's advertisement before it accepts subscriptions to it: a
+    client that subscribes at once is refused, and the SDK logs it with this line (foxglove-sdk's
+    connected_client.rs). The bridge then advertises the channel again under a new id; the client,
+    as Foxglove does, subscribes to the topic anew and gets its messages."""
+    import logging
+
+    import rclpy
+    from std_msgs.msg import String
+
+    from caterpillar_bringup.live import foxglove as bridge_mod
+    from segment_controller.executor import WaitSetExecutor
+
+    sdk_log = logging.getLogger("foxglove.websocket.connected_client")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    bridge = bridge_mod.Bridge(port=0, context=ctx)
+    talker = rclpy.create_node("talker", context=ctx)
+    ex = WaitSetExecutor(context=ctx)
+    try:
+        pub = talker.create_publisher(String, "/chatter", 10)
+        ex.add_node(bridge)
+        ex.add_node(talker)
+        client = Client(bridge.port)
+
+        def chatter() -> list[int]:
+            return [c["id"] for c in client.channels.values() if c["topic"] == "/chatter"]
+
+        def spin_until(cond, timeout: float = 30.0) -> None:
+            end = time.monotonic() + timeout
+            while not cond() and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.02)
+                bridge.handle_requests()
+                pub.publish(String(data="hello"))
+                client.pump(0.02)
+            assert cond()
+
+        spin_until(lambda: chatter())
+        old = chatter()[0]
+        sid = client.subscribe(old)
+        spin_until(lambda: client.of(sid))
+        sdk_log.error("Client 127.0.0.1:1 attempted to subscribe to unknown channel: 99999")  # not ours
+        spin_until(lambda: len(client.of(sid)) > 3)
+        assert chatter() == [old]
+        sdk_log.error(f"Client 127.0.0.1:1 attempted to subscribe to unknown channel: {old}")
+        spin_until(lambda: chatter() and chatter() != [old])
+        n = len(client.of(sid))
+        spin_until(lambda: len(client.of(sid)) > n + 3)  # on the new channel, under the same subscription
+        assert len(chatter()) == 1 and chatter()[0] > old
+        assert client.subscribed[sid] == ("/chatter", chatter()[0])
+        assert bridge.stats()["readvertised_channels"] == 1
+        assert bridge.sinks["/chatter"] == 1  # the old channel's subscription ended, the new one counts
+        assert "/chatter" in bridge.subs
+        client.close()
+    finally:
+        bridge.close()
+        talker.destroy_node()
+        ex.shutdown()
+        ctx.try_shutdown()

@@ -8,7 +8,9 @@ the same process.
   recorder writes (bag/schema.py), as foxglove_bridge does; topics that appear later
   are advertised when they appear. The node subscribes to a topic (raw, with a QoS that
   matches its publishers) only while some client is subscribed to its channel, and
-  forwards the bytes as they came. The SDK sends a client only the channels it
+  forwards the bytes as they came. A client refused a channel that was being advertised
+  (the SDK's race: the advertisement goes out before the channel accepts subscriptions)
+  gets it advertised again under a new id. The SDK sends a client only the channels it
   subscribed to, each client through a bounded outbox (`--backlog` messages, the oldest
   dropped when it is full), so a slow client never slows the graph; the bridge counts
   those drop events per client (the SDK reports them in its log) and publishes them, with
@@ -89,12 +91,19 @@ def exposed_parameters(node_fqn: str) -> tuple[str, ...]:
 
 
 class DropCounter(logging.Handler):
-    """Counts the SDK's 'outbox for client ... full' events (a message dropped for a slow client)."""
+    """The SDK's log events the bridge acts on: 'outbox for client ... full' (a message dropped
+    for a slow client) is counted; 'attempted to subscribe to unknown channel: N' for a channel
+    the bridge has is the SDK's advertise race (it sends a channel's advertisement before it
+    accepts subscriptions to it, so a client that subscribes at once can be refused), and asks
+    the bridge, through `requests`, to advertise the channel again."""
 
-    def __init__(self) -> None:
+    UNKNOWN = re.compile(r"subscribe to unknown channel: (\d+)")
+
+    def __init__(self, requests: queue.SimpleQueue | None = None) -> None:
         super().__init__(level=logging.INFO)
         self.events: Counter = Counter()
         self.disconnected = 0
+        self.requests = requests
 
     def emit(self, record: logging.LogRecord) -> None:
         text = record.getMessage()
@@ -103,6 +112,8 @@ class DropCounter(logging.Handler):
             self.events[m.group(1)] += 1
         elif "control queue full" in text:  # the SDK drops a client whose control messages back up
             self.disconnected += 1
+        elif self.requests is not None and (m := self.UNKNOWN.search(text)):
+            self.requests.put(("readvertise", int(m.group(1))))
 
 
 class Calls:
@@ -265,7 +276,7 @@ class Bridge(Node):
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.param_subscribed: set[str] = set()
         self.fox = foxglove.Context()
-        self.drops = DropCounter()
+        self.drops = DropCounter(self.requests)
         logging.getLogger("foxglove").addHandler(self.drops)
         self.calls = Calls(self.context)
         self.listener = Listener(self)
@@ -282,6 +293,8 @@ class Bridge(Node):
         self.channels: dict[str, Any] = {}  # topic -> foxglove.Channel
         self.topic_of: dict[int, str] = {}  # channel id -> topic
         self.types: dict[str, str] = {}
+        self.schema_text: dict[str, str] = {}  # topic -> ros2msg schema
+        self.readvertised = 0
         self.sinks: Counter = Counter()  # topic -> subscribed clients
         self.subs: dict[str, Any] = {}  # topic -> ROS subscription, while a client wants it
         self.bridged_services: dict[str, str] = {}
@@ -343,8 +356,6 @@ class Bridge(Node):
         return self.topic_re is None or bool(self.topic_re.search(topic))
 
     def _discover(self) -> None:
-        import foxglove
-
         for topic, types in self.get_topic_names_and_types():
             if topic == "/clock" and not self.has_clock and self.count_publishers(topic) > 0:
                 self.has_clock = True
@@ -362,15 +373,36 @@ class Bridge(Node):
                 self.get_logger().error(f"cannot bridge {topic} ({type_name}): {exc}")
                 self.channels[topic] = None
                 continue
-            ch = foxglove.Channel(topic, message_encoding="cdr", context=self.fox,
-                                  schema=foxglove.Schema(name=type_name, encoding="ros2msg", data=text.encode()))
-            self.channels[topic] = ch
-            self.topic_of[ch.id()] = topic
+            self.schema_text[topic] = text
             self.types[topic] = type_name
-            self.get_logger().info(f"advertised {topic} [{type_name}] as channel {ch.id()}")
+            self._advertise(topic)
             if topic == STATE_TOPIC and any(n > 0 for n in self.sinks.values()):
                 self._update_subscriptions()  # the scene was asked for before the body appeared
         self._discover_services()
+
+    def _advertise(self, topic: str) -> None:
+        import foxglove
+
+        ch = foxglove.Channel(topic, message_encoding="cdr", context=self.fox,
+                              schema=foxglove.Schema(name=self.types[topic], encoding="ros2msg",
+                                                     data=self.schema_text[topic].encode()))
+        self.channels[topic] = ch
+        self.topic_of[ch.id()] = topic  # an id is never reused: a replaced one keeps its topic for late unsubscribes
+        self.get_logger().info(f"advertised {topic} [{self.types[topic]}] as channel {ch.id()}")
+
+    def _readvertise(self, channel_id: int) -> None:
+        """A client was refused a channel the bridge has (the SDK's advertise race): the channel is
+        closed and advertised again under a new id, and clients subscribe to it anew, as Foxglove
+        does when a topic is advertised again. The subscriptions to the old id end with it."""
+        topic = self.topic_of.get(channel_id)
+        ch = self.channels.get(topic) if topic is not None else None
+        if ch is None or ch.id() != channel_id or topic not in self.types:
+            return  # not one of ours, or replaced already
+        ch.close()
+        self._advertise(topic)
+        self.readvertised += 1
+        self.get_logger().warning(f"a client was refused channel {channel_id} ({topic}) as it was being "
+                                  f"advertised: advertised again as channel {self.channels[topic].id()}")
 
     def _discover_services(self) -> None:
         import foxglove
@@ -448,12 +480,12 @@ class Bridge(Node):
         for topic in want - set(self.subs):
             if topic not in self.types:
                 continue  # the scene needs body/state, which is not on the graph (yet)
-            ch = self.channels[topic]
             is_state = topic == STATE_TOPIC
+            # the channel is looked up at each message: it may have been advertised again since
             self.subs[topic] = self.create_subscription(
                 message_class(self.types[topic]), topic,
-                (lambda data, c=ch, t=topic: self._on_state(c, t, data)) if is_state else
-                (lambda data, c=ch, t=topic: self._forward(c, t, data)), self._qos(topic), raw=True)
+                (lambda data, t=topic: self._on_state(self.channels[t], t, data)) if is_state else
+                (lambda data, t=topic: self._forward(self.channels[t], t, data)), self._qos(topic), raw=True)
             self.get_logger().info(f"subscribed {topic} for Foxglove")
 
     def _forward(self, ch, topic: str, data: bytes) -> None:
@@ -512,6 +544,8 @@ class Bridge(Node):
                 self.sinks[topic] += 1 if kind == "subscribe" else -1
                 self.get_logger().info(f"client {req[2]} {kind}d {topic}")
                 changed = True
+            elif kind == "readvertise":
+                self._readvertise(req[1])
             elif kind == "advertise":
                 self._client_advertise(*req[1:])
             elif kind == "unadvertise":
@@ -629,7 +663,7 @@ class Bridge(Node):
         return {"advertised": sorted(t for t, c in self.channels.items() if c is not None),
                 "ros_subscriptions": sorted(self.subs), "forwarded": dict(self.forwarded),
                 "outbox_full_events": dict(self.drops.events), "slow_clients_disconnected": self.drops.disconnected,
-                "refused_client_messages": self.refused}
+                "refused_client_messages": self.refused, "readvertised_channels": self.readvertised}
 
     def _publish_diagnostics(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
