@@ -293,7 +293,6 @@ class Bridge(Node):
         self.channels: dict[str, Any] = {}  # topic -> foxglove.Channel
         self.topic_of: dict[int, str] = {}  # channel id -> topic
         self.types: dict[str, str] = {}
-        self.schema_text: dict[str, str] = {}  # topic -> ros2msg schema
         self.readvertised = 0
         self.sinks: Counter = Counter()  # topic -> subscribed clients
         self.subs: dict[str, Any] = {}  # topic -> ROS subscription, while a client wants it
@@ -367,13 +366,12 @@ class Bridge(Node):
                 continue  # only our own /diagnostics so far
             type_name = types[0]
             try:
-                text = ros2msg.schema_text(type_name)
+                ros2msg.schema_text(type_name)  # the type has a schema text: it can be bridged
                 message_class(type_name)
             except (BagError, InspectError, ValueError) as exc:
                 self.get_logger().error(f"cannot bridge {topic} ({type_name}): {exc}")
                 self.channels[topic] = None
                 continue
-            self.schema_text[topic] = text
             self.types[topic] = type_name
             self._advertise(topic)
             if topic == STATE_TOPIC and any(n > 0 for n in self.sinks.values()):
@@ -385,7 +383,7 @@ class Bridge(Node):
 
         ch = foxglove.Channel(topic, message_encoding="cdr", context=self.fox,
                               schema=foxglove.Schema(name=self.types[topic], encoding="ros2msg",
-                                                     data=self.schema_text[topic].encode()))
+                                                     data=ros2msg.schema_text(self.types[topic]).encode()))
         self.channels[topic] = ch
         self.topic_of[ch.id()] = topic  # an id is never reused: a replaced one keeps its topic for late unsubscribes
         self.get_logger().info(f"advertised {topic} [{self.types[topic]}] as channel {ch.id()}")
