@@ -72,8 +72,13 @@ def test_the_board_holds_and_flags_when_commands_stop(board):
             hw.write([0.3] * 4)
             hw.wait_for_sensor()
         assert not hw.stats.board_flags & p.COMMAND_TIMEOUT
-        time.sleep(0.5)  # > the 250 ms command timeout
-        hw.wait_for_sensor()
+        # no command for longer than the 250 ms timeout: the flag comes with one of the next frames,
+        # as soon as the board has run that long (frames, not this machine's clock: a starved board
+        # sends the frames it had queued first); 400 frames are 2 s of the board at 200 Hz
+        for _ in range(400):
+            hw.wait_for_sensor()
+            if hw.stats.board_flags & p.COMMAND_TIMEOUT:
+                break
         assert hw.stats.board_flags & p.COMMAND_TIMEOUT
         np.testing.assert_allclose(hw.read().resting_length, [0.3] * 4, atol=0.01)  # held at the last command
     finally:
@@ -102,9 +107,16 @@ def test_the_tendon_back_drives_the_motor_by_the_predicted_droop():
     hw = SerialBackend(emu.port, 4)
     try:
         a_cmd = 4.0
-        for _ in range(200):  # 1 s at 200 Hz: settled
+        # until the encoders have settled: 100 frames in a row (0.5 s of the board) without a change,
+        # counted in the board's frames (a starved board sends the frames it had queued first)
+        prev, still = None, 0
+        for _ in range(4000):  # 20 s of the board at most; a PD settles in well under 1 s
             hw.write([spec.L_bar - spec.radius * a_cmd] * 4)
-            hw.wait_for_sensor()
+            angles = np.array(hw.wait_for_sensor().angles)
+            still = still + 1 if prev is not None and np.max(np.abs(angles - prev)) < 1e-5 else 0
+            prev = angles
+            if still >= 100:
+                break
         k = emu.body.params.k
         predicted = a_cmd / (1 + spec.backdrive * k * spec.radius ** 2 / spec.kp)  # 2.0 rad
         np.testing.assert_allclose(hw.sensor.angles, [predicted] * 4, atol=0.05)
