@@ -85,6 +85,25 @@ def test_the_board_holds_and_flags_when_commands_stop(board):
         hw.close()
 
 
+def test_a_board_that_stops_reading_never_blocks_the_bridge(board):
+    """Its commands are kept while the line takes none, up to UNSENT_LIMIT, then the link is lost naming
+    the port (a blocking write would wait for the board for ever)."""
+    from plant_sim.serial_backend import UNSENT_LIMIT
+
+    hw = SerialBackend(board.port, 4)
+    try:
+        hw.wait_for_sensor()
+        board._stop.set()  # the board's loop ends: nobody reads the line any more
+        board.thread.join()
+        frame = len(p.encode(p.COMMAND, 0, p.pack_command([0.4] * 4)))
+        # the kernel takes about 68 kB (its 64 kB of tty buffers and the 4 kB line buffer) first
+        with pytest.raises(HardwareError, match=f"board on {board.port} takes no bytes"):
+            for _ in range((80_000 + UNSENT_LIMIT) // frame):
+                hw.write([0.4] * 4)
+    finally:
+        hw.close()
+
+
 def test_a_silent_board_is_an_error_naming_the_port(board):
     hw = SerialBackend(board.port, 4, sensor_timeout=0.2)
     try:

@@ -22,7 +22,10 @@ at the same path.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
+import struct
+import termios
 import threading
 import time
 import tty
@@ -140,8 +143,11 @@ class RobotEmulator:
         self.seq = (self.seq + 1) & 0xFFFF
 
     def _receive(self) -> None:
+        # only what is waiting: Linux's read of an empty pty waits for the kernel's tty buffer work,
+        # which a loaded machine can leave unscheduled for seconds (a board's UART never blocks)
         try:
-            data = os.read(self.master, 4096)
+            waiting = struct.unpack("i", fcntl.ioctl(self.master, termios.FIONREAD, b"\0\0\0\0"))[0]
+            data = os.read(self.master, min(waiting, 4096)) if waiting else b""
         except (BlockingIOError, OSError):
             return
         for f in self.decoder.feed(data):

@@ -19,6 +19,7 @@ findable again.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -29,6 +30,7 @@ from .backend import BodyReading
 from .errors import CaterpillarError, ParameterError
 
 RATE_MAX = 60.0  # rad/s
+UNSENT_LIMIT = 4096  # bytes, 150 four-segment commands (1.5 s at 100 Hz): a board that leaves them is not reading
 
 
 class HardwareError(CaterpillarError, RuntimeError):
@@ -155,6 +157,7 @@ class SerialBackend:
         self.alpha = np.full(self.n_masses, np.nan)  # unknown on hardware: the legs are what they are
         self.t = 0.0
         self.port = None
+        self._unsent = bytearray()  # bytes of sent frames that the port has not taken yet
         self._last_command: np.ndarray | None = None
         self._last_command_at = time.monotonic()
         self.down_since: float | None = None  # the link is down (reconnecting) since then
@@ -231,16 +234,28 @@ class SerialBackend:
             except OSError:
                 pass
         self.port = None
+        self._unsent.clear()  # a new connection starts at a frame boundary
 
     # ------------------------------------------------------------------ link
     def send(self, msg_type: int, payload: bytes) -> None:
-        """Send one frame of `msg_type` with the next sequence number; a write error loses the link
-        (HardwareError, or LinkLost when reconnecting)."""
-        try:
-            self.port.write(p.encode(msg_type, self.seq, payload))
-        except OSError as exc:  # serial.SerialException is an OSError
-            self._lose(f"serial port {self.port_name}: {exc}")  # pyserial says "write failed: ..."
+        """Send one frame of `msg_type` with the next sequence number, without waiting: what the port
+        does not take now is kept, in order, for the next send. A write error, or a board that has
+        left UNSENT_LIMIT bytes untaken, loses the link (HardwareError, or LinkLost when reconnecting).
+
+        Not pyserial's write: after every write it waits in select() for the port to be writable, and
+        Linux's poll of a tty first waits for the kernel's tty buffer work, which a loaded machine can
+        leave unscheduled for a second or more."""
+        self._unsent += p.encode(msg_type, self.seq, payload)
         self.seq = (self.seq + 1) & 0xFFFF
+        try:
+            taken = os.write(self.port.fileno(), self._unsent)
+        except BlockingIOError:
+            taken = 0
+        except OSError as exc:
+            self._lose(f"serial port {self.port_name}: write failed: {exc}")
+        del self._unsent[:taken]
+        if len(self._unsent) > UNSENT_LIMIT:
+            self._lose(f"board on {self.port_name} takes no bytes ({len(self._unsent)} unsent)")
 
     def poll(self) -> list[p.Frame]:
         """The frames the board sent since the last poll, without waiting; SENSOR, BODY and STATUS are taken
@@ -248,7 +263,10 @@ class SerialBackend:
         if self.port is None:
             raise LinkLost(f"{self.port_name}: link down")
         try:
-            data = self.port.read(65536)
+            # only what is waiting (never a read of an empty port: Linux's tty read then waits for the
+            # kernel's buffer work, for seconds on a loaded machine)
+            waiting = self.port.in_waiting
+            data = self.port.read(min(waiting, 65536)) if waiting else b""
         except OSError as exc:
             self._lose(f"serial port {self.port_name}: {exc}")
         frames = self.decoder.feed(data) if data else []
