@@ -282,9 +282,17 @@ class EmulatorProcess:
                 self.proc.kill()
 
 
+# The emulated line is a pty, and Linux delivers a tty's bytes from a kernel worker that a loaded
+# machine (the suite's other worker, or anything else on it) can leave unscheduled for most of a
+# second: a run holds the board for 2 s of silence. The 0.5 s default is tested on its own
+# (test_a_silent_board_is_an_error_naming_the_port).
+LINK_TIMEOUT = "2"
+
+
 def launch_robot(config, port, domain, log_dir, *extra, duration="15"):
     return subprocess.run([EXE, "launch", "--config", config, "--hardware", port, "--duration", duration,
-                           "--domain", str(domain), "--log-dir", str(log_dir), "--json", *extra],
+                           "--link-timeout", LINK_TIMEOUT, "--domain", str(domain), "--log-dir", str(log_dir),
+                           "--json", *extra],
                           capture_output=True, text=True, timeout=180)
 
 
@@ -329,7 +337,7 @@ def test_a_killed_board_is_a_clear_error_and_the_recording_is_intact(ros_domain,
     emu = EmulatorProcess()
     bag = tmp_path / "cut.mcap"
     proc = subprocess.Popen([EXE, "launch", "--config", "robot_crawling", "--hardware", emu.port, "--duration", "60",
-                             "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--record", str(bag)],
+                             "--link-timeout", LINK_TIMEOUT, "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--record", str(bag)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         from tests.helpers import wait_for_line
@@ -358,7 +366,7 @@ def test_with_reconnect_a_board_restarted_mid_run_is_found_again_and_the_run_goe
     assert emu.port == link
     bag = tmp_path / "reconnect.mcap"
     proc = subprocess.Popen([EXE, "launch", "--config", "robot_crawling", "--hardware", link, "--reconnect", "10",
-                             "--duration", "12", "--domain", str(ros_domain), "--log-dir", str(tmp_path),
+                             "--link-timeout", LINK_TIMEOUT, "--duration", "12", "--domain", str(ros_domain), "--log-dir", str(tmp_path),
                              "--record", str(bag), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     again = None
     try:

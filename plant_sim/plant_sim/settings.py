@@ -31,6 +31,7 @@ PARAMETERS: tuple[tuple[str, Any], ...] = (
     ("port", ""),
     ("calibration", ""),  # YAML file (caterpillar calibrate); empty: defaults
     ("reconnect_timeout", 0.0),  # serial: s to wait for a lost board (0: fail at once)
+    ("link_timeout", 0.5),  # serial: s without a sensor report after which the board is lost
     ("run_id", ""),  # messages of another run (same domain) are dropped
     ("expect_nodes", [""]),  # the other nodes of the run (fully qualified names); default: the segments
 )
@@ -47,6 +48,7 @@ class PlantSettings:
     port: str
     calibration: str
     reconnect_timeout: float
+    link_timeout: float
     run_id: str
     control_dt: float
     mode: str
@@ -93,6 +95,7 @@ class PlantSettings:
         timeout = float(get("input_timeout"))
         return cls(chain=params, backend=backend, shear_source=get("shear_source"), port=get("port"),
                    calibration=get("calibration"), reconnect_timeout=float(get("reconnect_timeout")),
+                   link_timeout=_positive_parameter(get, "link_timeout"),
                    run_id=str(get("run_id")), control_dt=float(get("control_dt")), mode=mode,
                    duration=float(get("duration")), input_timeout=timeout,
                    discovery_timeout=float(get("discovery_timeout")),
@@ -104,6 +107,13 @@ class PlantSettings:
                    or tuple(f"{ns}/segment_{k}" for k in range(n - 1)))
 
 
+def _positive_parameter(get: Callable[[str], Any], name: str) -> float:
+    value = float(get(name))
+    if not value > 0:
+        raise ParameterError(name, value, "must be > 0")
+    return value
+
+
 def make_backend(s: PlantSettings):
     """The body the settings name: the simulated chain, or the robot's board on a serial port."""
     from .backend import SimulatedChain
@@ -113,4 +123,4 @@ def make_backend(s: PlantSettings):
     from .serial_backend import Calibration, SerialBackend
 
     cal = Calibration.load(s.calibration, s.n - 1) if s.calibration else None
-    return SerialBackend(s.port, s.n - 1, cal, reconnect_timeout=s.reconnect_timeout)
+    return SerialBackend(s.port, s.n - 1, cal, reconnect_timeout=s.reconnect_timeout, sensor_timeout=s.link_timeout)

@@ -449,7 +449,7 @@ def describe(cfg: ModelConfig, options: RunOptions | None = None, *, record: boo
             raise LaunchError(f"--hardware drives the 4-segment robot: use a robot config (masses = 5), "
                               f"not masses = {cfg.masses}")
         plant.update({"backend": "serial", "port": str(hardware), "calibration": str(calibration or ""),
-                      "reconnect_timeout": float(reconnect)})
+                      "reconnect_timeout": float(reconnect), "link_timeout": float(o.link_timeout)})
         for k in range(cfg.n_oscillators):  # the segments hold on while the bridge reconnects
             seg = params[f"{NAMESPACE}/{segment_name(k)}"]["ros__parameters"]
             seg["input_timeout"] = max(input_timeout, float(reconnect) + 2.0)

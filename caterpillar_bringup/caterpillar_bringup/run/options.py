@@ -110,6 +110,9 @@ class RunOptions:
     reconnect: float = option(0.0, "--hardware: when the board stops answering, reopen the port and go on if it is "
                               "back within SECONDS (default 0: stop the run with an error)", type=float,
                               metavar="SECONDS", check=_non_negative)
+    link_timeout: float = option(0.5, "--hardware: seconds without a sensor report after which the board counts as "
+                                 "lost (a loaded host can delay its serial line by most of a second)", type=float,
+                                 metavar="SECONDS", check=_positive)
     remaps: list[str] = option([], "an extra remap rule for one node (plant or segment_<k>); it takes precedence "
                                "over the chain wiring", flag="--remap", action="append", metavar="NODE:FROM:=TO")
     foxglove: int | None = option(None, "also serve the run to Foxglove on ws://127.0.0.1:PORT (default 8765); = "
@@ -141,6 +144,8 @@ class RunOptions:
             raise OptionError("--loss needs --hosts H: loss is injected on the simulated hosts' links")
         if self.reconnect and self.hardware is None:
             raise OptionError("--reconnect is for --hardware: a simulated body has no link to lose")
+        if self.link_timeout != 0.5 and self.hardware is None:
+            raise OptionError("--link-timeout is for --hardware: a simulated body has no link to lose")
         return self
 
     def model_overrides(self) -> dict[str, Any]:
