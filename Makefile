@@ -2,8 +2,8 @@
 #
 #   make setup      .venv (python3.11) + requirements + caterpillar_msgs + editable packages
 #   make test       pytest on tests/, TEST_WORKERS=N in N xdist workers (PYTEST_ARGS="-k foo -x"
-#                   passes options through); as root it first installs the Debian packages the
-#                   multi-host tests need (system-deps)
+#                   passes options through), then the tests marked `alone` one at a time; as root it
+#                   first installs the Debian packages the multi-host tests need (system-deps)
 #   make test-quick the tests that start no nodes and one end-to-end run of each kind, in QUICK_WORKERS
 #                   (2) workers: about 2 minutes
 #   make demo       the node graph: Model (ii) crawling, Model (iii) inching (rescaled feedback; DEMO_ARGS="--feedback printed"), recorded, inspected
@@ -111,8 +111,13 @@ $(STAMP_EDIT): $(STAMP_REQ) $(PY_PKG_FILES) scripts/install_data_files.py plant_
 system-deps:
 	@missing=$$(grep -v '^#' $(SYSTEM_PACKAGES) | while read -r cmd pkg _; do 	    [ -n "$$cmd" ] || continue; 	    PATH="$$PATH:/usr/sbin:/sbin" command -v "$$cmd" >/dev/null 2>&1 || echo "$$pkg"; done | sort -u | tr '\n' ' '); 	 if [ -z "$${missing// /}" ]; then exit 0; fi; 	 if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then 	     echo "make: installing Debian packages for the multi-host tests, as root (as rosdep would): $$missing"; 	     export DEBIAN_FRONTEND=noninteractive; 	     apt-get install -y -q $$missing >/dev/null 2>&1 	       || { apt-get update -q >/dev/null && apt-get install -y -q $$missing >/dev/null; }; 	 else 	     echo "make: not root (or no apt-get): the multi-host tests will skip; to run them: apt-get install $$missing"; 	 fi
 
+# Two passes: the tests marked `alone` (pytest.ini) run after the rest, one at a time, with the machine
+# to themselves. Both passes run; the target fails if either failed (5: a pass selected no test).
 test: setup system-deps
-	$(ENV) $(VPY) -m pytest $(XDIST) $(PYTEST_ARGS)
+	@rc=0; \
+	 $(ENV) $(VPY) -m pytest $(XDIST) -m "not alone" $(PYTEST_ARGS) || { r=$$?; [ $$r = 5 ] || rc=$$r; }; \
+	 $(ENV) $(VPY) -m pytest -m alone $(PYTEST_ARGS) || { r=$$?; [ $$r = 5 ] || rc=$$r; }; \
+	 exit $$rc
 
 # the tests that start no nodes and one end-to-end run of each kind (tests/conftest.py: QUICK)
 test-quick: setup system-deps

@@ -116,7 +116,8 @@ def pytest_collection_modifyitems(config, items):
         if key in QUICK:
             item.add_marker(pytest.mark.quick)
             found.add(key)
-    if len(items) > 100 and found != QUICK:  # a whole-suite collection: every quick test still exists
+    selecting = config.getoption("markexpr") or config.getoption("keyword")
+    if len(items) > 100 and not selecting and found != QUICK:  # the whole suite: every quick test exists
         raise pytest.UsageError(f"conftest.QUICK names tests that do not exist: {sorted(QUICK - found)}")
 
 

@@ -282,9 +282,10 @@ class EmulatorProcess:
                 self.proc.kill()
 
 
-# The emulated line is a pty, and Linux delivers a tty's bytes from a kernel worker that a loaded
-# machine (the suite's other worker, or anything else on it) can leave unscheduled for most of a
-# second: a run holds the board for 2 s of silence. The 0.5 s default is tested on its own
+# The emulated line is a pty, and Linux delivers a tty's bytes from a kernel worker that a machine
+# busy with another ROS graph (the suite's other worker) can leave unscheduled for seconds. So the
+# runs over it are marked `alone` (make test runs them after the rest, one at a time), and they hold
+# the board for 2 s of silence; the 0.5 s default is tested on its own
 # (test_a_silent_board_is_an_error_naming_the_port).
 LINK_TIMEOUT = "2"
 
@@ -296,6 +297,7 @@ def launch_robot(config, port, domain, log_dir, *extra, duration="15"):
                           capture_output=True, text=True, timeout=180)
 
 
+@pytest.mark.alone
 @pytest.mark.ros
 @pytest.mark.parametrize("config", ["robot_crawling", "robot_inching"])
 def test_the_robot_moves_forward_with_an_anterograde_wave_and_is_recorded(config, ros_domain, tmp_path):
@@ -318,6 +320,7 @@ def test_the_robot_moves_forward_with_an_anterograde_wave_and_is_recorded(config
     assert info.topics["/caterpillar/segment_3/shear"].count >= 1000
 
 
+@pytest.mark.alone
 @pytest.mark.ros
 def test_corrupted_bytes_on_the_line_are_counted_and_the_run_goes_on(ros_domain, tmp_path):
     emu = EmulatorProcess("--corrupt-every", "25")
@@ -330,6 +333,7 @@ def test_corrupted_bytes_on_the_line_are_counted_and_the_run_goes_on(ros_domain,
     assert s["realtime"]["bad_frames"] > 10 and s["distance_cm"] > 0
 
 
+@pytest.mark.alone
 @pytest.mark.ros
 def test_a_killed_board_is_a_clear_error_and_the_recording_is_intact(ros_domain, tmp_path):
     from caterpillar_bringup.bag import reader
@@ -356,6 +360,7 @@ def test_a_killed_board_is_a_clear_error_and_the_recording_is_intact(ros_domain,
     assert info.topics["/caterpillar/body/state"].count > 100
 
 
+@pytest.mark.alone
 @pytest.mark.ros
 def test_with_reconnect_a_board_restarted_mid_run_is_found_again_and_the_run_goes_on(ros_domain, tmp_path):
     from caterpillar_bringup.bag import reader
