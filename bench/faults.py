@@ -164,13 +164,6 @@ def hosts_run(model: str, n: int, duration: float, loss: float, domain: int, rea
     return runhosts.run_on_simulated_hosts(spec, 3, loss=loss, log_dir=tempfile.mkdtemp(prefix="faults-hosts-"))
 
 
-def percentile(values, q):
-    finite = [v for v in values if math.isfinite(v)]
-    if len(finite) < len(values):
-        return math.inf if q >= 50 or not finite else float(np.percentile(finite, q))
-    return float(np.percentile(values, q)) if values else math.nan
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer events and losses (a few minutes)")
@@ -201,16 +194,20 @@ def reentrainment_part(args, domain: int, result: dict) -> None:
     kills = [r["recovery_s"] for r in rows if r["event"] == "kill"]
     bumps = [r["recovery_s"] for r in rows if r["event"] == "bump" and r["clock"] == "realtime"]
     lock_bumps = [r["recovery_s"] for r in rows if r["event"] == "bump" and r["clock"] == "lockstep"]
-    result.update(reentrainment_p50_s=percentile(kills, 50), reentrainment_max_s=max(kills),
-                  bump_recovery_p50_s=percentile(bumps, 50), bump_recovery_max_s=max(bumps),
-                  bump_recovery_lockstep_p50_s=percentile(lock_bumps, 50),
-                  bump_recovery_lockstep_max_s=max(lock_bumps),
-                  realtime_lag_noise_rad=float(np.nanmedian([r["noise_rad"] for r in rows if r["clock"] == "realtime"])),
+    # inf: never re-entrained within the record; such events sort last (analysis.order_percentile)
+    stats = {name: analysis.recovery_stats(v) for name, v in
+             (("reentrainment", kills), ("bump_recovery", bumps), ("bump_recovery_lockstep", lock_bumps))}
+    result.update({f"{name}_{k}": v for name, st in stats.items() for k, v in st.items()})
+    result.update(realtime_lag_noise_rad=float(np.nanmedian([r["noise_rad"] for r in rows if r["clock"] == "realtime"])),
                   events=rows)
-    print(f"real time: kill p50 {result['reentrainment_p50_s']:.1f} s, max {result['reentrainment_max_s']:.1f} s; "
-          f"bump p50 {result['bump_recovery_p50_s']:.1f} s, max {result['bump_recovery_max_s']:.1f} s; "
-          f"lockstep bump p50 {result['bump_recovery_lockstep_p50_s']:.1f} s, "
-          f"max {result['bump_recovery_lockstep_max_s']:.1f} s", flush=True)
+
+    def line(name):
+        st = stats[name]
+        never = f", {st['never']} of {st['n']} never" if st["never"] else ""
+        return f"p50 {st['p50_s']:.1f} s, p95 {st['p95_s']:.1f} s, max {st['max_s']:.1f} s{never}"
+
+    print(f"real time: kill {line('reentrainment')}; bump {line('bump_recovery')}; "
+          f"lockstep bump {line('bump_recovery_lockstep')}", flush=True)
 
 
 

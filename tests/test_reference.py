@@ -187,3 +187,23 @@ def test_cli_errors_are_one_clear_line_and_exit_2(args, needle):
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in out.stderr
+
+
+def test_a_percentile_of_recovery_times_with_one_that_never_ended():
+    """inf (never re-entrained) sorts last: the median of eight times with one inf is the median of
+    the same times with any large number in its place; a rank that reaches it is inf."""
+    from caterpillar_bringup.science.analysis import order_percentile, recovery_stats
+
+    times = [3.0, 1.0, 7.0, 2.0, 5.0, 4.0, 6.0, math.inf]
+    stand_in = [v if math.isfinite(v) else 1e9 for v in times]
+    for q in (0, 10, 50, 75, 85):
+        assert order_percentile(times, q) == pytest.approx(np.percentile(stand_in, q)), q
+    assert order_percentile(times, 50) == 4.5
+    assert math.isinf(order_percentile(times, 95)) and math.isinf(order_percentile(times, 100))
+    finite = [0.5, 9.0, 2.5, 4.0]
+    for q in (0, 33, 50, 95, 100):
+        assert order_percentile(finite, q) == pytest.approx(np.percentile(finite, q)), q
+    assert recovery_stats(times) == {"n": 8, "never": 1, "p50_s": 4.5, "p95_s": math.inf, "max_s": math.inf}
+    assert math.isnan(order_percentile([], 50))
+    with pytest.raises(ValueError, match="NaN"):
+        order_percentile([1.0, math.nan], 50)

@@ -96,3 +96,32 @@ def summarize(t: np.ndarray, x: np.ndarray, theta: np.ndarray,
 def summarize_trajectory(traj, r: int = 0) -> dict[str, Any]:
     """The summary (summarize) of run `r` of a reference-integrator trajectory."""
     return summarize(traj.t, traj.x[r], traj.theta[r], traj.final_x[r], traj.final_theta[r])
+
+
+def order_percentile(values, q: float) -> float:
+    """The q-th percentile (numpy's default, linear between the two nearest ranks) of `values`, in
+    which inf stands for an event that never ended (a body that never re-entrained): such values
+    sort last, and a percentile is inf only when its rank reaches them. A median of eight recovery
+    times of which one is inf is finite; their 95th percentile is not. NaN for no values."""
+    s = np.sort(np.asarray(values, dtype=float))
+    if s.size == 0:
+        return math.nan
+    if np.isnan(s).any():
+        raise ValueError("order_percentile: a value is NaN (use inf for an event that never ended)")
+    pos = q / 100.0 * (s.size - 1)
+    lo, hi = math.floor(pos), math.ceil(pos)
+    frac = pos - lo
+    if frac == 0.0 or s[hi] == s[lo]:
+        return float(s[lo])
+    if math.isinf(s[hi]):
+        return math.inf
+    return float(s[lo] + frac * (s[hi] - s[lo]))
+
+
+def recovery_stats(times) -> dict[str, float]:
+    """Recovery times (s; inf: never recovered) as `n`, `never` (how many never recovered), `p50_s`,
+    `p95_s` and `max_s` (inf as soon as one never recovered), by `order_percentile`."""
+    t = [float(v) for v in times]
+    return {"n": len(t), "never": sum(1 for v in t if math.isinf(v)),
+            "p50_s": order_percentile(t, 50), "p95_s": order_percentile(t, 95),
+            "max_s": max(t) if t else math.nan}
