@@ -1,4 +1,4 @@
-"""Benchmark: faults in the node graph, and what they cost (issue "Across hosts and through faults").
+"""Benchmark: faults in the node graph, and what they cost.
 
 1. Re-entrainment. A converged real-time run (Model ii, N = 12, printed and rescaled
    feedback) on this host; one segment is SIGKILLed (and respawned by the launcher),
@@ -12,8 +12,10 @@
 3. Discovery across 3 hosts: launch to the first tick for N = 12 and N = 48, simple
    discovery against the Fast DDS Discovery Server, side by side.
 
-Prints tables, then one JSON object as the last line (reentrainment_p50_s,
-reentrainment_max_s, bump_recovery_p50_s, loss_table, discovery, ...).
+Prints tables, then one JSON object as the last line (reentrainment_n, _never, _p50_s,
+_p95_s, _max_s, the same for bump_recovery and bump_recovery_lockstep, loss_table,
+discovery, ...). A recovery that never came within the record is inf; such events sort
+last, so a percentile is inf only when its rank reaches them.
 
     scripts/env.sh python bench/faults.py [--quick] [--skip-hosts]
 """
