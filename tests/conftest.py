@@ -219,20 +219,19 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 def _clean_fast_dds_shared_memory() -> None:
-    """Fast DDS keeps its shared-memory transport's segments in /dev/shm, and a process that is
-    killed (the respawn, fault and teardown tests SIGKILL nodes) cannot remove its own: a whole
-    suite left some 650 files (47 MB) there, run after run. The vendor's `fastdds shm clean`
-    removes each segment whose owner is gone (its lock file is free to lock), never one in use,
-    so a run going on beside this one keeps its own."""
-    tool = Path(sys.executable).with_name("fastdds")
-    if not tool.exists():
-        return
+    """Fast DDS keeps its shared-memory transport's files in /dev/shm, and a process that is killed
+    (the respawn, fault and teardown tests SIGKILL nodes) cannot remove its own: a whole suite left
+    some 650 files (47 MB) there, run after run. `net.shm.clean` removes those whose owners are gone,
+    never one in use, so a run going on beside this one keeps its own."""
+    from caterpillar_bringup.net import shm
+
+    before = shm.count()
     try:
-        out = subprocess.run([str(tool), "shm", "clean"], capture_output=True, text=True, timeout=120).stdout
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        out = f"failed: {exc}"
+        result = str(shm.clean())
+    except OSError as exc:
+        result = f"failed: {exc}"
     if _terminal is not None:
-        _terminal.write("\nfastdds shm clean (what killed nodes left in /dev/shm): " + " ".join(out.split()) + "\n")
+        _terminal.write(f"\n/dev/shm: {before} files of Fast DDS after the suite; {result}\n")
         _terminal.flush()
 
 

@@ -15,7 +15,7 @@ from typing import Any
 
 from ..net.hosts import SimulatedHosts
 from .errors import RunFailed
-from .launch import die_with_parent, failure, pick_domain
+from .launch import clean_shared_memory, die_with_parent, failure, pick_domain
 from .runfile import Part, RunSpec, split_segments
 
 
@@ -72,6 +72,7 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
     procs: dict[int, subprocess.Popen] = {}
     logs: dict[int, Path] = {}
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    clean_shared_memory()  # once for every simulated host: they share this machine's /dev/shm
     try:
         for i, parts in enumerate(layout):
             if not parts:

@@ -143,6 +143,17 @@ def _check_remaps(rules: list[str], n_oscillators: int) -> dict[str, list[str]]:
     return out
 
 
+def clean_shared_memory() -> None:
+    """Remove what Fast DDS left in /dev/shm for processes that are gone (net/shm.py), before a run
+    adds its own; never stops the run."""
+    from ..net import shm
+
+    try:
+        shm.clean()
+    except OSError as exc:
+        print(f"caterpillar launch: warning: could not clean /dev/shm: {exc}", file=sys.stderr)
+
+
 def die_with_parent() -> None:
     """Have the kernel send this process SIGTERM when its parent dies (a child's preexec_fn)."""
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
@@ -583,6 +594,8 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
     _check_parts(spec, parts, identity)
     run_dir, params_file = _run_dir(spec, log_dir)
     env, server_env = _run_environment(spec, run_dir, identity)
+    if not env.get("CATERPILLAR_HOST"):  # a simulated host's share: its run cleaned once for all its hosts
+        clean_shared_memory()
     kinds = {p.kind for p in parts}
     has_plant, has_monitor = "plant" in kinds, "monitor" in kinds
     every = max(1, round(spec.record_dt / spec.control_dt))
