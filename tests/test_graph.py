@@ -220,6 +220,26 @@ def test_ctrl_c_stops_everything(ros_domain, tmp_path, started):
     assert left == [], f"orphan processes: {left}"
 
 
+
+def test_a_launcher_killed_by_sigkill_leaves_no_process_behind(ros_domain, tmp_path):
+    """A launcher cannot stop anything when SIGKILL ends it: each of its processes (the plant, the
+    segments, the recorder) has the kernel send it SIGTERM when the launcher dies
+    (PR_SET_PDEATHSIG), and stops on it as on Ctrl-C."""
+    proc = start_launch("--config", "model_ii", "--masses", "5", "--duration", str(UNTIL_STOPPED), "--realtime",
+                        "--nodes-per-process", "1", "--record", str(tmp_path / "run.mcap"), domain=ros_domain,
+                        log_dir=tmp_path)
+    wait_for_line(tmp_path / "plant.log", "graph complete")
+    mine = lambda: [p for p in subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True,
+                                              text=True).stdout.split() if int(p) != proc.pid]
+    children = mine()
+    assert len(children) >= 6, children  # the plant, four segments, the recorder
+    proc.kill()
+    proc.communicate()
+    deadline = time.monotonic() + 30.0  # each stops as on Ctrl-C: within its own shutdown, seconds
+    while (left := mine()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert left == [], f"processes outlived their launcher: {left}"
+
 INFRA_PUBS = {"/rosout", "/parameter_events"}
 
 
