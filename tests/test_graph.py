@@ -409,3 +409,17 @@ def test_launch_takes_the_domain_from_ros_domain_id(ros_domain, tmp_path):
     bad = subprocess.run([EXE, "launch", "--duration", "0.5"], capture_output=True, text=True, timeout=60,
                          env=dict(os.environ, ROS_DOMAIN_ID="999"))
     assert bad.returncode == 2 and "ROS_DOMAIN_ID 999" in bad.stderr, bad.stderr
+
+
+def test_starts_and_stops_end_cleanly_plain_and_secure(domains):
+    """The short form of bench/startstop.py: three starts and stops (a SIGTERM in lockstep, a
+    secure real-time Ctrl-C, a secure run's own end), each with the exit status its ending gives,
+    no warning of an unclean stop and no abort, crash or traceback in any log."""
+    bench = Path(__file__).resolve().parents[1] / "bench" / "startstop.py"
+    ids = ",".join(str(domains()) for _ in range(3))
+    out = subprocess.run([sys.executable, str(bench), "--cycles", "3", "--seed", "2", "--domains", ids, "--ways",
+                          "plain/lockstep/sigterm,secure/realtime/ctrl-c,secure/lockstep/end"],
+                         capture_output=True, text=True, timeout=600)
+    report = json.loads(out.stdout.splitlines()[-1])
+    assert report["cycles"] == 3 and report["clean"] == 3, json.dumps(report["unclean"], indent=1)
+    subprocess.run(["rm", "-rf", report["logs"]], check=False)

@@ -633,8 +633,13 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
     finally:
         if bar is not None:
             bar.close()
-        _stop(children)
+        # the Discovery Server after every participant of this host, the monitor's too: a server
+        # stopped under its clients waited for them in its own shutdown, over TLS until killed
+        grace = SECURE_STOP_GRACE_S if spec.secure else STOP_GRACE_S
+        servers = [c for c in children if c.name == "discovery-server"]
+        _stop([c for c in children if c not in servers], grace)
         monitor.stop()
+        _stop(servers, grace)
         if main_thread:
             signal.signal(signal.SIGTERM, old_handler)
 
@@ -843,29 +848,54 @@ def sigterm_as_interrupt(signum, frame) -> None:
     raise KeyboardInterrupt()
 
 
-def _stop(children: list[Child]) -> None:
-    """SIGINT every child, then SIGTERM, then SIGKILL: nothing is left running.
-    The recorder goes last, once nothing else can publish."""
+STOP_GRACE_S = 5.0  # from SIGINT to SIGTERM: a node stops in about a second
+# over TLS a participant whose peer vanished mid-handshake waits that handshake out first: 0.4-1.3 s
+# in 15 of 16 secure stops here, 5.7 s in one
+SECURE_STOP_GRACE_S = 10.0
+
+
+def _stop(children: list[Child], grace: float = STOP_GRACE_S) -> None:
+    """SIGINT every child, then (after `grace` seconds) SIGTERM, then SIGKILL: nothing is left running.
+    The recorder goes after the others, once nothing else can publish. A child that did not end
+    cleanly on SIGINT (a crash at shutdown, an error status, a stop that needed SIGTERM or
+    SIGKILL) is named in a warning: its log has the rest."""
     recorders = [c for c in children if c.name == "recorder"]
-    _stop_procs([c for c in children if c.name != "recorder"])
+    unclean = _stop_procs([c for c in children if c.name != "recorder"], grace)
     time.sleep(0.3 if recorders else 0.0)
-    _stop_procs(recorders)
+    unclean += _stop_procs(recorders, grace)
+    for ch, how in unclean:
+        print(f"caterpillar launch: warning: {ch.name} {how} (its log: {ch.log})", file=sys.stderr)
 
 
-def _stop_procs(children: list[Child]) -> None:
-    live = [c.proc for c in children if c.proc is not None and c.proc.poll() is None]
-    for p in live:
-        p.send_signal(signal.SIGINT)
-    for sig, wait in ((None, 5.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+def _ending(code: int | None, sent, grace: float) -> str | None:
+    """How a stopped child ended, if not cleanly (None): after SIGINT alone a node exits with 0."""
+    if sent is not None:
+        return f"did not stop within {grace:g} s of SIGINT, and was stopped with {sent.name}"
+    if code is None or code == 0:
+        return None
+    if code < 0:
+        return f"ended on signal {-code} ({signal.Signals(-code).name}) as it stopped"
+    return f"ended with status {code} as it stopped"
+
+
+def _stop_procs(children: list[Child], grace: float = STOP_GRACE_S) -> list[tuple[Child, str]]:
+    """Stop the live ones of `children`; those that did not end cleanly, with how they ended."""
+    live = [c for c in children if c.proc is not None and c.proc.poll() is None]
+    sent: dict[int, signal.Signals] = {}
+    for c in live:
+        c.proc.send_signal(signal.SIGINT)
+    for sig, wait in ((None, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
         if sig is not None:
-            for p in live:
-                if p.poll() is None:
-                    p.send_signal(sig)
+            for c in live:
+                if c.proc.poll() is None:
+                    c.proc.send_signal(sig)
+                    sent[id(c)] = sig
         deadline = time.monotonic() + wait
-        for p in live:
+        for c in live:
             try:
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 pass
-        if all(p.poll() is not None for p in live):
-            return
+        if all(c.proc.poll() is not None for c in live):
+            break
+    return [(c, how) for c in live if (how := _ending(c.proc.poll(), sent.get(id(c)), grace)) is not None]
