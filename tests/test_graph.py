@@ -220,6 +220,26 @@ def test_ctrl_c_stops_everything(ros_domain, tmp_path, started):
     assert left == [], f"orphan processes: {left}"
 
 
+
+def test_a_launcher_killed_by_sigkill_leaves_no_process_behind(ros_domain, tmp_path):
+    """A launcher cannot stop anything when SIGKILL ends it: each of its processes (the plant, the
+    segments, the recorder) has the kernel send it SIGTERM when the launcher dies
+    (PR_SET_PDEATHSIG), and stops on it as on Ctrl-C."""
+    proc = start_launch("--config", "model_ii", "--masses", "5", "--duration", str(UNTIL_STOPPED), "--realtime",
+                        "--nodes-per-process", "1", "--record", str(tmp_path / "run.mcap"), domain=ros_domain,
+                        log_dir=tmp_path)
+    wait_for_line(tmp_path / "plant.log", "graph complete")
+    mine = lambda: [p for p in subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True,
+                                              text=True).stdout.split() if int(p) != proc.pid]
+    children = mine()
+    assert len(children) >= 6, children  # the plant, four segments, the recorder
+    proc.kill()
+    proc.communicate()
+    deadline = time.monotonic() + 30.0  # each stops as on Ctrl-C: within its own shutdown, seconds
+    while (left := mine()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert left == [], f"processes outlived their launcher: {left}"
+
 INFRA_PUBS = {"/rosout", "/parameter_events"}
 
 
@@ -389,3 +409,17 @@ def test_launch_takes_the_domain_from_ros_domain_id(ros_domain, tmp_path):
     bad = subprocess.run([EXE, "launch", "--duration", "0.5"], capture_output=True, text=True, timeout=60,
                          env=dict(os.environ, ROS_DOMAIN_ID="999"))
     assert bad.returncode == 2 and "ROS_DOMAIN_ID 999" in bad.stderr, bad.stderr
+
+
+def test_starts_and_stops_end_cleanly_plain_and_secure(domains):
+    """The short form of bench/startstop.py: three starts and stops (a SIGTERM in lockstep, a
+    secure real-time Ctrl-C, a secure run's own end), each with the exit status its ending gives,
+    no warning of an unclean stop and no abort, crash or traceback in any log."""
+    bench = Path(__file__).resolve().parents[1] / "bench" / "startstop.py"
+    ids = ",".join(str(domains()) for _ in range(3))
+    out = subprocess.run([sys.executable, str(bench), "--cycles", "3", "--seed", "2", "--domains", ids, "--ways",
+                          "plain/lockstep/sigterm,secure/realtime/ctrl-c,secure/lockstep/end"],
+                         capture_output=True, text=True, timeout=600)
+    report = json.loads(out.stdout.splitlines()[-1])
+    assert report["cycles"] == 3 and report["clean"] == 3, json.dumps(report["unclean"], indent=1)
+    subprocess.run(["rm", "-rf", report["logs"]], check=False)
