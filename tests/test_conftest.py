@@ -100,7 +100,7 @@ def test_the_shared_memory_of_killed_fast_dds_processes_is_freed_after_the_run(t
             assert proc.returncode == 0, proc.stdout + proc.stderr
             assert not dead.exists() and not Path(f"{dead}_el").exists(), "a dead process's segment stayed"
             assert live.exists() and Path(f"{live}_el").exists(), "a live process's segment was removed"
-            assert "fastdds shm clean" in proc.stderr and "zombie segments cleaned" in proc.stderr, proc.stderr
+            assert "files of Fast DDS no process uses removed" in proc.stderr, proc.stderr
     finally:
         for f in made:
             f.unlink(missing_ok=True)
