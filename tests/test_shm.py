@@ -72,8 +72,8 @@ def test_the_next_launch_removes_what_a_killed_run_left_and_cleaning_spares_a_li
     assert ports_of(ended) == set(), ports_of(ended)
 
     # a lockstep run going on while /dev/shm is cleaned, again and again
-    cfg = config.load("model_ii", {"masses": 6, "duration": 60.0, "seed": 4})
-    run = launch(live, tmp_path / "live", "--masses", "6", "--duration", "60", "--seed", "4")
+    cfg = config.load("model_ii", {"masses": 6, "duration": 30.0, "seed": 4})
+    run = launch(live, tmp_path / "live", "--masses", "6", "--duration", "30", "--seed", "4")
     wait_for_line(tmp_path / "live" / "plant.log", "graph complete")
     live_ports = ports_of(live)
     assert live_ports, "the live run has no port files"
@@ -82,7 +82,7 @@ def test_the_next_launch_removes_what_a_killed_run_left_and_cleaning_spares_a_li
     def clean_again():
         while not stop.is_set():
             results.append(shm.clean())
-            time.sleep(0.2)
+            time.sleep(0.05)
 
     cleaner = threading.Thread(target=clean_again)
     cleaner.start()
