@@ -67,3 +67,18 @@ def test_kill_usr1_prints_where_every_thread_of_a_command_is():
         proc.communicate(timeout=20)
     text = "".join(dump)
     assert "(most recent call first)" in text and "emulate" in text, text
+
+
+def test_a_shutdown_stuck_in_native_code_holding_the_interpreter_ends_with_its_stacks():
+    """runtime.bound_shutdown: a process whose shutdown hangs in a C call that holds the GIL (here
+    sleep through ctypes.PyDLL, as a call into Fast DDS can) ends after CATERPILLAR_SHUTDOWN_S with
+    status 1 and every thread's stack, where no Python handler of SIGTERM could have run."""
+    import os
+
+    program = ("from segment_controller import runtime\n"
+               "assert runtime.bound_shutdown() == 1.0\n"
+               "import ctypes\nctypes.PyDLL(None).sleep(60)\n")
+    p = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, timeout=30,
+                       env=dict(os.environ, CATERPILLAR_SHUTDOWN_S="1"))
+    assert p.returncode == 1, (p.returncode, p.stderr)
+    assert "Timeout (0:00:01)!" in p.stderr and "most recent call first" in p.stderr, p.stderr

@@ -584,6 +584,7 @@ def main(args=None) -> None:
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 code = exc.code
             finally:
+                runtime.bound_shutdown()
                 node.report()
                 node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -47,6 +47,7 @@ from .runtime import (
     EXIT_USAGE,
     INPUT_QOS,
     NAME_WAIT_S,
+    bound_shutdown,
     graph_nodes,
     make_executor,
     publisher_names,
@@ -379,6 +380,7 @@ def run_nodes(node_factories, args=None, executor: str = DEFAULT_EXECUTOR) -> in
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 return EXIT_TIMEOUT if isinstance(exc, InputTimeout) else EXIT_MIXED
             finally:
+                bound_shutdown()
                 for node in nodes:
                     node.finish()
                     node.destroy_node()

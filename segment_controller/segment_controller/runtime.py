@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
 import threading
 import time
 from typing import TYPE_CHECKING, Mapping
@@ -29,7 +30,8 @@ from . import signals
 from .errors import CaterpillarError, InputTimeout, MixedInputs, ParameterError
 
 __all__ = ["CaterpillarError", "ParameterError", "InputTimeout", "MixedInputs", "EXECUTORS", "DEFAULT_EXECUTOR",
-           "STOP", "ros_context", "environment", "own_context", "close_in_time", "make_executor", "spin",
+           "STOP", "ros_context", "environment", "own_context", "close_in_time", "bound_shutdown", "SHUTDOWN_S",
+           "make_executor", "spin",
            "graph_nodes", "publisher_names", "UNKNOWN_NODE", "NAME_WAIT_S"]
 
 if TYPE_CHECKING:
@@ -175,6 +177,27 @@ def own_context(domain: int | None, name: str, *, namespace: str | None = None, 
         node = rclpy.create_node(name, context=ctx, **({"namespace": namespace} if namespace else {}),
                                  **node_kwargs)
     return ctx, node
+
+
+SHUTDOWN_S = 4.0  # a node process's time to end once its run is over (CATERPILLAR_SHUTDOWN_S overrides)
+
+
+def bound_shutdown() -> float:
+    """From here on this process has CATERPILLAR_SHUTDOWN_S seconds (default SHUTDOWN_S) to end; past
+    them faulthandler prints every thread's stack to stderr and ends it with status 1. Its timer is
+    a C thread: it fires also when a call into Fast DDS holds the interpreter, where no signal
+    handler of Python runs (a plant once waited inside its shutdown until SIGKILL). A node process
+    calls it when its run is over, before it destroys its nodes; the launcher sets the variable a
+    second under the time it gives a process between SIGINT and SIGTERM. Returns the bound (0: none)."""
+    import faulthandler
+
+    try:
+        seconds = float(os.environ.get("CATERPILLAR_SHUTDOWN_S", SHUTDOWN_S))
+    except ValueError:
+        seconds = SHUTDOWN_S
+    if seconds > 0:
+        faulthandler.dump_traceback_later(seconds, exit=True, file=sys.stderr)
+    return max(seconds, 0.0)
 
 
 def close_in_time(node, context, timeout: float = 5.0) -> bool:

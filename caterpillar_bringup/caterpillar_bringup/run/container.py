@@ -99,6 +99,7 @@ def main(args=None) -> None:
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 code = runtime.EXIT_TIMEOUT if isinstance(exc, runtime.InputTimeout) else runtime.EXIT_MIXED
             finally:
+                runtime.bound_shutdown()
                 for node in segments:
                     node.finish()
                     node.destroy_node()

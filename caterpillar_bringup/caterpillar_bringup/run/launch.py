@@ -675,6 +675,8 @@ def _run_environment(spec: RunSpec, run_dir: Path, identity) -> tuple[dict[str, 
     env["ROS_DOMAIN_ID"] = str(spec.domain)
     env.setdefault("ROS_LOG_DIR", str(run_dir))
     env["PYTHONUNBUFFERED"] = "1"
+    # a node's own bound on its shutdown, a second under the launcher's wait for it (runtime.bound_shutdown)
+    env["CATERPILLAR_SHUTDOWN_S"] = f"{(SECURE_STOP_GRACE_S if spec.secure else STOP_GRACE_S) - 1.0:g}"
     if spec.heartbeat_ms > 0 and not spec.secure and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:
         # a user's own profile wins; a secure run's profile has these settings too
         from ..net.dds import write_profile
