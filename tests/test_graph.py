@@ -180,12 +180,21 @@ def test_a_dead_segment_fails_the_run_naming_it(ros_domain, tmp_path):
     assert left == [], f"orphan processes: {left}"
 
 
-def test_respawn_restarts_a_dead_segment_and_the_run_equals_the_reference(ros_domain, tmp_path):
+def test_respawn_restarts_a_dead_segment_and_the_run_equals_the_reference(ros_domain, probe, tmp_path):
+    from caterpillar_msgs.msg import BodyState
+    from plant_sim.node import STATE_QOS
+
+    ticks = [-1]
+    probe.node.create_subscription(BodyState, "/caterpillar/body/state",
+                                   lambda m: ticks.__setitem__(0, max(ticks[0], m.tick)), STATE_QOS)
     proc = start_launch("--config", "model_iii", "--masses", "6", "--duration", "20", "--respawn",
                         domain=ros_domain, log_dir=tmp_path)
-    killer = _kill_segment_when_running(tmp_path, 2)
+    # killed once the run is under way (tick 200 of 2,000), so that it resumes mid-run: a fixed wait
+    # after "graph complete" once came at tick 2, and the respawned node started from tick 0
+    probe.spin_until(lambda: ticks[0] >= 200, timeout=120)
+    pattern = f"--index 2 --ros-args -r __ns:=/caterpillar --params-file {tmp_path}/params.yaml"
+    subprocess.run(["pkill", "-KILL", "-f", "--", pattern], check=True)
     out, err = proc.communicate(timeout=180)
-    killer.join()
     assert proc.returncode == 0, err
     assert "segment_2 exited with status -9; respawning" in err
     assert "resumed at tick" in (tmp_path / "segment_2.log").read_text()

@@ -56,8 +56,11 @@ def test_corrupted_bytes_are_counted_and_dropped_and_the_link_goes_on(board):
             hw.wait_for_sensor()
         assert hw.decoder.bad_frames >= 1
         assert board.decoder.bad_frames >= 1
-        deadline = time.monotonic() + 1.5  # the board reports its count in STATUS, at least once a second
-        while hw.stats.board_bad_frames < 1 and time.monotonic() < deadline:
+        # the board reports its count in STATUS, after every sensor_rate_hz SENSOR frames (once a second at
+        # its pace): two such periods, counted in frames, whatever this machine's pace
+        for _ in range(2 * board.spec.sensor_rate_hz):
+            if hw.stats.board_bad_frames >= 1:
+                break
             hw.write([0.4] * 4)
             hw.wait_for_sensor()
         assert hw.stats.board_bad_frames >= 1
