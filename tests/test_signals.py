@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -49,24 +50,70 @@ def test_the_plain_handler_it_replaces_hangs_there():
 
 def test_kill_usr1_prints_where_every_thread_of_a_command_is():
     """A command that seems stuck answers SIGUSR1 with the stack of each of its threads on stderr,
-    and goes on (here `emulate-robot`, which runs until stopped)."""
+    and goes on, request after request (here `emulate-robot`, which runs until stopped, its board
+    thread busy meanwhile)."""
     import os
     import signal
 
     exe = os.path.join(os.path.dirname(sys.executable), "caterpillar")
     proc = subprocess.Popen([exe, "emulate-robot"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    dumps = []
     try:
         assert proc.stdout.readline().startswith("/dev/pts/")  # running
-        proc.send_signal(signal.SIGUSR1)
-        dump = []
-        while (line := proc.stderr.readline()) and "cli/__init__.py" not in line:  # the main thread's bottom
-            dump.append(line)
-        assert proc.poll() is None, "SIGUSR1 ended the command"
+        for _ in range(5):
+            proc.send_signal(signal.SIGUSR1)
+            dump = []
+            while (line := proc.stderr.readline()) and "cli/__init__.py" not in line:  # the main thread's bottom
+                dump.append(line)
+            dumps.append("".join(dump))
+            assert proc.poll() is None, f"SIGUSR1 ended the command (status {proc.poll()}):\n{dumps[-1]}"
     finally:
         proc.terminate()
         proc.communicate(timeout=20)
-    text = "".join(dump)
-    assert "(most recent call first)" in text and "emulate" in text, text
+    for text in dumps:
+        assert "(most recent call first)" in text and "emulate" in text and "Thread 0x" in text, text
+
+
+CHURN = """
+import sys, threading, time
+from segment_controller import signals
+assert signals.stacks_on_request()
+def deep(n):
+    return 0 if n == 0 else deep(n - 1) + 1
+def churn():  # 900 frames deep and back: the frames' memory is taken and given back all the time
+    while True:
+        deep(900)
+for _ in range(2):
+    threading.Thread(target=churn, daemon=True).start()
+print("ready", flush=True)
+time.sleep(120)
+"""
+
+
+def test_stacks_on_request_survives_threads_that_run_meanwhile(tmp_path):
+    """The stacks are read while no other thread runs Python: with faulthandler's own handler of
+    SIGUSR1 this program died of SIGSEGV within three requests (it read a frame whose memory its
+    thread had just given back); here it answers a hundred, each with both busy threads' stacks."""
+    import signal
+
+    err = tmp_path / "stderr"
+    with open(err, "w") as f:
+        proc = subprocess.Popen([sys.executable, "-c", CHURN], stdout=subprocess.PIPE, stderr=f, text=True)
+    try:
+        assert proc.stdout.readline() == "ready\n", err.read_text()
+        for i in range(100):
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(0.005)
+            assert proc.poll() is None, f"request {i + 1} ended the program, status {proc.returncode}"
+        deadline = time.monotonic() + 60
+        while err.read_text().count("Current thread") < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+        proc.wait(timeout=20)
+    text = err.read_text()
+    dumps = text.count("Current thread")
+    assert dumps >= 1 and text.count("Thread 0x") == 2 * dumps and "in deep" in text, text[-2000:]
 
 
 def test_a_shutdown_stuck_in_native_code_holding_the_interpreter_ends_with_its_stacks():

@@ -55,12 +55,28 @@ def interruptible() -> None:
 
 def stacks_on_request(sig: int = signal.SIGUSR1) -> bool:
     """`kill -USR1 PID` prints the Python stack of every thread of this process to its standard
-    error (faulthandler; it needs no lock and no free interpreter, so a hung process answers too),
-    and a fatal signal (SIGSEGV, SIGABRT, ...) prints them before the process dies. True if
-    installed: not when standard error is no file (a caller that captured it)."""
+    error, and a fatal signal (SIGSEGV, SIGABRT, ...) prints them before the process dies
+    (faulthandler). True if installed: not when standard error is no file (a caller that captured
+    it), nor from another thread than the main one.
+
+    The stacks are printed by a Python handler, so with the interpreter held: faulthandler's own
+    handler of a signal reads the other threads' frames while they run, and a frame freed under
+    it crashed the process (SIGSEGV, about one request in 40). A main thread inside a native call
+    answers when the call returns; one that never returns does not (at shutdown,
+    `runtime.bound_shutdown` prints the stacks of a process stuck so)."""
     try:
         faulthandler.enable(file=sys.stderr, all_threads=True)
-        faulthandler.register(sig, file=sys.stderr, all_threads=True, chain=False)
     except (AttributeError, ValueError, OSError, RuntimeError):  # no fileno (io.StringIO), a closed stream
+        return False
+
+    def dump(*_):
+        try:
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        except (ValueError, OSError, RuntimeError):  # standard error closed since
+            pass
+
+    try:
+        signal.signal(sig, dump)
+    except ValueError:  # not the main thread: only it may set a handler
         return False
     return True
