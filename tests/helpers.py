@@ -73,9 +73,10 @@ def our_namespaces() -> list[str]:
 
 def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: float, hosts: int, *,
                  loss: float = 0.0, layout=None, faults=None, record: str | None = None, seed: int = 0,
-                 sets: dict | None = None, secure: Path | None = None, **describe):
+                 sets: dict | None = None, secure: Path | None = None, stop=None, **describe):
     """One run on simulated hosts through the same code as `launch --hosts`, with a hook
-    for faults: `faults(net, procs)` runs in a thread once every host is started."""
+    for faults: `faults(net, procs)` runs in a thread once every host is started; `stop`
+    (a threading.Event) ends the run early, with the summary of its ticks so far."""
     cfg = config.load(model, {"masses": n, "duration": duration, "seed": seed, **(sets or {})})
     spec = launch.describe(cfg, domain=domain, subnet=True, record=record is not None, secure=secure is not None,
                            **describe)
@@ -92,7 +93,7 @@ def run_on_hosts(tmp_path: Path, domain: int, model: str, n: int, duration: floa
                 threads.append(th)
         try:
             return cfg, runhosts.run_parts_on(net, spec, layout, run_file, tmp_path, on_started=started,
-                                              secure=secure)
+                                              secure=secure, stop=stop)
         finally:
             for th in threads:
                 th.join(timeout=30)

@@ -216,7 +216,7 @@ def test_ctrl_c_stops_everything(ros_domain, tmp_path, started):
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     try:
-        _, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=30)
     except subprocess.TimeoutExpired:
         proc.send_signal(signal.SIGUSR1)  # the launcher prints every thread's stack (faulthandler)
         time.sleep(1.0)
@@ -227,6 +227,13 @@ def test_ctrl_c_stops_everything(ros_domain, tmp_path, started):
     time.sleep(0.5)
     left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert left == [], f"orphan processes: {left}"
+    # it says where it stopped: the summary of the ticks so far, which the reference integrator confirms
+    s = json.loads(out.strip().splitlines()[-1])
+    assert s["stopped"] is True and s["final_tick"] > 0 and f"interrupted at tick {s['final_tick']}" in err, (s, err)
+    dt = config.load("model_ii", {"masses": 6}).control_dt
+    ref = reference.simulate(config.load("model_ii", {"masses": 6, "duration": s["final_tick"] * dt}))
+    np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(s["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
 
 
 

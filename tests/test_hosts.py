@@ -382,10 +382,12 @@ def test_ctrl_c_and_a_crashed_launcher_leave_no_hosts_behind(ros_domain, tmp_pat
         wait_running(log_dir)
         assert len(_namespaces_of(proc.pid)) == 3  # two hosts and the switch
         proc.send_signal(sig)
-        proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=60)
         if sig == signal.SIGINT:
-            assert proc.returncode == 130
+            assert proc.returncode == 130, err
             assert _namespaces_of(proc.pid) == []
+            s = json.loads(out.strip().splitlines()[-1])  # where it stopped, from the monitor's host
+            assert s["stopped"] is True and s["final_tick"] > 0 and len(s["hosts"]) == 2, s
         else:  # a crash: the hosts' launchers die with it; its namespaces wait for the next launcher
             assert proc.returncode == -9 and len(_namespaces_of(proc.pid)) == 3
             assert proc.pid in [int(m.group(1)) for ns in nethosts.cleanup_stale()

@@ -11,6 +11,7 @@ import socket
 import ssl
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,7 +21,8 @@ import pytest
 from caterpillar_bringup.net import tls
 from caterpillar_bringup.run import hosts as runhosts, launch
 from caterpillar_bringup.run.runfile import RunSpec
-from caterpillar_bringup.science import reference
+from caterpillar_bringup.science import config, reference
+from tests.conftest import UNTIL_STOPPED
 from tests.helpers import needs_hosts, run_on_hosts, wait_running
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
@@ -197,14 +199,18 @@ def test_a_secure_run_on_three_hosts_equals_the_reference_and_outsiders_get_noth
         seen["udp"] = {i: subprocess.run(["ip", "netns", "exec", net.hosts[i], "ss", "-uanH"], capture_output=True,
                                          text=True).stdout.strip() for i in range(3)}
         seen["shm"] = {i: _shm_mapped(net.hosts[i]) for i in range(3)}
-        for name, p in started.items():
-            out, err = p.communicate(timeout=60)
-            seen[name] = (p.returncode, out, err)
+        try:
+            for name, p in started.items():
+                out, err = p.communicate(timeout=60)
+                seen[name] = (p.returncode, out, err)
+        finally:
+            done.set()  # the run lasts until everyone on host 3 is done, however fast the graph is
 
-    # 60 s of model time: the run must outlast the members' tools on host 3 (the echo waits up to 15 s
-    # for TLS discovery); 20 s ran out first once the graph got faster
-    cfg, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 6, 60.0, 4, secure=certs, faults=outsiders,
-                          layout=lambda spec: runhosts.place(spec, 3, None) + [[]])
+    done = threading.Event()
+    _, s = run_on_hosts(tmp_path, ros_domain, "model_ii", 6, UNTIL_STOPPED, 4, secure=certs, faults=outsiders,
+                        stop=done, layout=lambda spec: runhosts.place(spec, 3, None) + [[]])
+    assert s["stopped"] is True and s["final_tick"] > 0, s
+    cfg = config.load("model_ii", {"masses": 6, "duration": s["final_tick"] * config.load("model_ii").control_dt})
     ref = reference.simulate(cfg)
     np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(s["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
@@ -230,7 +236,6 @@ def test_a_secure_run_on_three_hosts_equals_the_reference_and_outsiders_get_noth
 @pytest.mark.ros
 def test_a_secure_run_in_parts_with_a_recorder_tool_of_the_run(ros_domain, tmp_path):
     from caterpillar_bringup.bag import reader
-    from caterpillar_bringup.science import config
     from tests.helpers import wait_for_line
 
     certs = tmp_path / "certs"

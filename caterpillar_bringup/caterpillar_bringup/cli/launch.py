@@ -7,6 +7,9 @@ import json
 import sys
 from pathlib import Path
 
+from segment_controller.errors import CaterpillarError
+from segment_controller.runtime import EXIT_INTERRUPTED
+
 from ..run import options
 from .common import print_summary
 
@@ -49,6 +52,7 @@ def main(args: argparse.Namespace) -> int:
     else:
         run = Run(options=opts, parts=args.part, run_file=run_file, log_dir=args.log_dir, progress=progress)
     previous = signal.signal(signal.SIGTERM, sigterm_as_interrupt)  # a clean stop, as Ctrl-C
+    interrupted = False
     try:
         with run:
             if run.domain >= 0:  # (on simulated hosts the domain is inside their namespaces)
@@ -58,7 +62,10 @@ def main(args: argparse.Namespace) -> int:
             if run_file is not None and args.part and not args.json:
                 print(f"caterpillar launch: run {run.run_id} on domain {run.domain} ({run_file}): start the other "
                       f"hosts' parts with --run-file {run_file} --part ...", file=sys.stderr)
-            summary = run.wait()
+            try:
+                summary = run.wait()
+            except KeyboardInterrupt:
+                summary, interrupted = _stopped(run), True
     finally:
         signal.signal(signal.SIGTERM, previous)
     if "distance_cm" in summary:
@@ -67,4 +74,18 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         print(f"run {summary['run_id']}: {', '.join(summary['parts'])} done ({summary['state']})")
+    if interrupted:
+        where = f" at tick {summary['final_tick']}" if "final_tick" in summary else ""
+        print(f"caterpillar launch: interrupted{where}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
+
+
+def _stopped(run) -> dict:
+    """Ctrl-C (or SIGTERM) during a run: the run stops and gives the summary of its ticks so far,
+    as `Run.stop()` does; a second Ctrl-C, or a run with no body state yet, ends it without one."""
+    run.stop()
+    try:
+        return run.wait()
+    except CaterpillarError:
+        raise KeyboardInterrupt from None

@@ -13,9 +13,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from segment_controller.runtime import EXIT_INTERRUPTED
+
 from ..net.hosts import SimulatedHosts
 from .errors import RunFailed
-from .launch import clean_shared_memory, die_with_parent, failure, pick_domain
+from .launch import SECURE_STOP_GRACE_S, clean_shared_memory, die_with_parent, failure, pick_domain
 from .runfile import Part, RunSpec, split_segments
 
 
@@ -67,7 +69,8 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
                  *, progress: bool = False, on_started=None, stop=None,
                  secure: str | Path | None = None) -> dict[str, Any]:
     """Start one `caterpillar launch --part ...` per host that has parts; wait for them;
-    return the monitor's summary. `on_started(procs)` lets a caller inject faults;
+    return the monitor's summary. `on_started(procs)` lets a caller inject faults; `stop` (a
+    threading.Event) ends the run early, with the summary of its ticks so far ("stopped": true);
     `secure`: the certificate folder, host i taking certificate hostI."""
     procs: dict[int, subprocess.Popen] = {}
     logs: dict[int, Path] = {}
@@ -94,7 +97,7 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
         first_done = None
         while any(p.poll() is None for p in procs.values()):
             if stop is not None and stop.is_set():
-                raise KeyboardInterrupt  # stopped: every host is stopped below
+                return _with_hosts(_stopped(procs, logs, layout, net, spec), layout, net, run_dir)
             for i, p in procs.items():
                 if p.poll() not in (None, 0) and all(i != j for _, j in failed):
                     failed.append((time.monotonic(), i))
@@ -123,12 +126,7 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
             raise RunFailed(f"host {monitor[0]} ({net.addresses[monitor[0]]}; monitor) did not finish with its "
                               f"summary: {_error_line(logs[monitor[0]])}")
         out = m.stdout.read().decode(errors="replace").strip().splitlines()
-        summary = json.loads(out[-1])
-        summary["hosts"] = [{"host": i, "address": net.addresses[i], "parts": [str(p) for p in parts]}
-                            for i, parts in enumerate(layout)]
-        summary["loss"] = net.loss
-        summary["log_dir"] = str(run_dir)
-        return summary
+        return _with_hosts(json.loads(out[-1]), layout, net, run_dir)
     finally:
         for p in procs.values():
             if p.poll() is None:
@@ -140,6 +138,39 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=5)
+
+
+def _with_hosts(summary: dict[str, Any], layout: list[list[Part]], net: SimulatedHosts,
+                run_dir: Path) -> dict[str, Any]:
+    """The monitor's summary with where the run ran: each host's address and parts, the loss."""
+    summary["hosts"] = [{"host": i, "address": net.addresses[i], "parts": [str(p) for p in parts]}
+                        for i, parts in enumerate(layout)]
+    summary["loss"] = net.loss
+    summary["log_dir"] = str(run_dir)
+    return summary
+
+
+def _stopped(procs: dict[int, subprocess.Popen], logs: dict[int, Path], layout: list[list[Part]],
+             net: SimulatedHosts, spec: RunSpec) -> dict[str, Any]:
+    """Stop a run early: the monitor's host first (SIGINT, as Ctrl-C: its launcher prints the
+    summary of the ticks so far), so that no other host's end reaches it as a failure; the
+    other hosts are stopped after it. A run without a monitor has no summary to give."""
+    monitor = [i for i, parts in enumerate(layout) if any(p.kind == "monitor" for p in parts)]
+    if not monitor:
+        return {"run_id": spec.run_id, "state": "stopped", "stopped": True}
+    i = monitor[0]
+    m = procs[i]
+    m.send_signal(signal.SIGINT)
+    try:
+        out, _ = m.communicate(timeout=SECURE_STOP_GRACE_S + 10.0)
+    except subprocess.TimeoutExpired:
+        raise RunFailed(f"host {i} ({net.addresses[i]}; monitor) still ran {SECURE_STOP_GRACE_S + 10.0:g} s "
+                        f"after it was stopped", host=f"host {i} ({net.addresses[i]})") from None
+    lines = out.decode(errors="replace").strip().splitlines()
+    if m.returncode != EXIT_INTERRUPTED or not lines or not lines[-1].startswith("{"):
+        raise RunFailed(f"host {i} ({net.addresses[i]}; monitor) stopped without its summary (status "
+                        f"{m.returncode}): {_error_line(logs[i])}", host=f"host {i} ({net.addresses[i]})")
+    return json.loads(lines[-1])
 
 
 def _error_line(log: Path) -> str:

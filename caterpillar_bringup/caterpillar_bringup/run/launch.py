@@ -742,6 +742,8 @@ def _summarize(spec: RunSpec, parts: list[Part], children: list[Child], monitor:
     n_ticks = spec.n_ticks
     stopped_part = {}
     if stopped:
+        if monitor.last is None:
+            raise RunFailed("stopped before the first body state", tick=monitor.last_tick)
         n_ticks = max(monitor.last_tick, 0)
         stopped_part = {"stopped": True}
     elif spec.realtime:
