@@ -86,7 +86,8 @@ def churn():  # 900 frames deep and back: the frames' memory is taken and given 
 for _ in range(2):
     threading.Thread(target=churn, daemon=True).start()
 print("ready", flush=True)
-time.sleep(120)
+sys.stdin.readline()  # until the test closes it: each request is answered between two reads
+print("done", flush=True)
 """
 
 
@@ -98,21 +99,22 @@ def test_stacks_on_request_survives_threads_that_run_meanwhile(tmp_path):
 
     err = tmp_path / "stderr"
     with open(err, "w") as f:
-        proc = subprocess.Popen([sys.executable, "-c", CHURN], stdout=subprocess.PIPE, stderr=f, text=True)
+        proc = subprocess.Popen([sys.executable, "-c", CHURN], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=f, text=True)
     try:
         assert proc.stdout.readline() == "ready\n", err.read_text()
         for i in range(100):
             proc.send_signal(signal.SIGUSR1)
             time.sleep(0.005)
             assert proc.poll() is None, f"request {i + 1} ended the program, status {proc.returncode}"
-        deadline = time.monotonic() + 60
-        while err.read_text().count("Current thread") < 1 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        out, _ = proc.communicate(timeout=60)  # closes its input: it ends once every request is answered
+        assert proc.returncode == 0 and out == "done\n", (proc.returncode, out, err.read_text()[-2000:])
     finally:
-        proc.kill()
-        proc.wait(timeout=20)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=20)
     text = err.read_text()
-    dumps = text.count("Current thread")
+    dumps = text.count("Current thread")  # requests that came together are answered once
     assert dumps >= 1 and text.count("Thread 0x") == 2 * dumps and "in deep" in text, text[-2000:]
 
 

@@ -48,12 +48,12 @@ def main(args: argparse.Namespace) -> int:
 
     emu = RobotEmulator(RobotSpec(**spec), link=args.link)
     signals.stop_on(emu._stop, (signal.SIGTERM,))  # like Ctrl-C: close the pty, remove the link
-    print(emu.port, flush=True)
+    emu.start()
+    print(emu.port, flush=True)  # once the board runs: a caller may open the port at once
     via = f" (-> {emu.pty})" if args.link else ""
     grip = " ".join(f"{a:g}" for a in emu.body.alpha[0])
     print(f"emulated {emu.spec.n_segments}-segment board on {emu.port}{via} (grip per mass: {grip}); "
           "Ctrl-C stops", file=sys.stderr, flush=True)
-    emu.start()
     try:
         while emu.thread.is_alive():
             time.sleep(0.2)
