@@ -64,8 +64,12 @@ from .settings import PARAMETERS, PlantSettings, make_backend
 EXCHANGE_QOS, INPUT_QOS = runtime.EXCHANGE_QOS, runtime.INPUT_QOS
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# reliable (best-effort time sources still match) so a recorder keeps every tick
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# reliable (best-effort time sources still match) so a recorder keeps every tick, and transient-local
+# (volatile time sources still match and get no history) so a recorder gets the ticks published before
+# its reader's side of the match: the plant starts on the writer's side, and under packet loss the
+# reader's can follow some ticks later (a volatile /clock lost 15 of 301 to a recording at 5 % loss)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE, EXIT_MIXED = (runtime.EXIT_TIMEOUT, runtime.EXIT_DISCOVERY,
