@@ -528,11 +528,15 @@ class PlantNode(Node):
         super().destroy_node()
 
     def flush(self, timeout: float = 2.0) -> None:
-        """Say the run is complete and wait until the last messages are acknowledged by
-        reliable subscribers."""
+        """Say the run is complete and wait, `timeout` seconds at most in all, until reliable
+        subscribers have acknowledged the last messages of every writer: a sample still in
+        retransmission when the process ends is lost (a recorder on another host under 5 % loss
+        missed the last two shears of a segment)."""
         self._publish_diagnostics()
-        self.state_pub.wait_for_all_acked(Duration(seconds=timeout))
-        self.diag_pub.wait_for_all_acked(Duration(seconds=timeout))
+        deadline = time.monotonic() + timeout
+        for pub in [self.state_pub, *self.shear_pubs, self.marker_pub, self.clock_pub, self.diag_pub]:
+            if pub is not None:
+                pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
 
 
 def body_markers(r: BodyReading, st: Time) -> MarkerArray:
