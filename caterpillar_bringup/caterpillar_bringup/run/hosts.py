@@ -159,17 +159,17 @@ def _stopped(procs: dict[int, subprocess.Popen], logs: dict[int, Path], layout: 
     if not monitor:
         return {"run_id": spec.run_id, "state": "stopped", "stopped": True}
     i = monitor[0]
-    m = procs[i]
+    m, wait = procs[i], SECURE_STOP_GRACE_S + 10.0
+    host, who = f"host {i} ({net.addresses[i]})", f"host {i} ({net.addresses[i]}; monitor)"
     m.send_signal(signal.SIGINT)
     try:
-        out, _ = m.communicate(timeout=SECURE_STOP_GRACE_S + 10.0)
+        out, _ = m.communicate(timeout=wait)
     except subprocess.TimeoutExpired:
-        raise RunFailed(f"host {i} ({net.addresses[i]}; monitor) still ran {SECURE_STOP_GRACE_S + 10.0:g} s "
-                        f"after it was stopped", host=f"host {i} ({net.addresses[i]})") from None
+        raise RunFailed(f"{who} still ran {wait:g} s after it was stopped", host=host) from None
     lines = out.decode(errors="replace").strip().splitlines()
     if m.returncode != EXIT_INTERRUPTED or not lines or not lines[-1].startswith("{"):
-        raise RunFailed(f"host {i} ({net.addresses[i]}; monitor) stopped without its summary (status "
-                        f"{m.returncode}): {_error_line(logs[i])}", host=f"host {i} ({net.addresses[i]})")
+        raise RunFailed(f"{who} stopped without its summary (status {m.returncode}): "
+                        f"{_error_line(logs[i])}", host=host)
     return json.loads(lines[-1])
 
 

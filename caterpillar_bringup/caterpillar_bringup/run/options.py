@@ -20,6 +20,7 @@ from ..science import config as _config
 from .errors import OptionError
 
 MODEL, LAUNCH = "model", "launch"  # the option groups: simulate takes MODEL, launch both
+LINK_TIMEOUT_S = 0.5  # --link-timeout's default, the plant's link_timeout
 MAX_DOMAIN = 232  # the largest ROS_DOMAIN_ID Fast DDS takes here (its ports for larger ids leave the range)
 
 
@@ -110,7 +111,7 @@ class RunOptions:
     reconnect: float = option(0.0, "--hardware: when the board stops answering, reopen the port and go on if it is "
                               "back within SECONDS (default 0: stop the run with an error)", type=float,
                               metavar="SECONDS", check=_non_negative)
-    link_timeout: float = option(0.5, "--hardware: seconds without a sensor report after which the board counts as "
+    link_timeout: float = option(LINK_TIMEOUT_S, "--hardware: seconds without a sensor report after which the board counts as "
                                  "lost (a loaded host can delay its serial line by most of a second)", type=float,
                                  metavar="SECONDS", check=_positive)
     remaps: list[str] = option([], "an extra remap rule for one node (plant or segment_<k>); it takes precedence "
@@ -144,7 +145,7 @@ class RunOptions:
             raise OptionError("--loss needs --hosts H: loss is injected on the simulated hosts' links")
         if self.reconnect and self.hardware is None:
             raise OptionError("--reconnect is for --hardware: a simulated body has no link to lose")
-        if self.link_timeout != 0.5 and self.hardware is None:
+        if self.link_timeout != LINK_TIMEOUT_S and self.hardware is None:
             raise OptionError("--link-timeout is for --hardware: a simulated body has no link to lose")
         return self
 
