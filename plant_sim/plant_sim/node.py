@@ -74,6 +74,7 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE, EXIT_MIXED = (runtime.EXIT_TIMEOUT, runtime.EXIT_DISCOVERY,
                                                      runtime.EXIT_HARDWARE, runtime.EXIT_MIXED)
+WAITING_STATUS_PERIOD = 0.2  # s: the plant's status while it waits for its graph (else once a second)
 WATCH_PERIOD = 0.05  # s: the plant's watch (discovery, stalls, and a share of the graph check)
 GRAPH_CHECK_SHARES = 20  # the graph check spreads over this many watches: every own topic once a second
 STALE_TICKS = 5  # real time: an input older than this many control periods counts the tick as lost
@@ -195,6 +196,7 @@ class PlantNode(Node):
         self.refused_grips = 0
         self.reported = False  # the end-of-process counts are printed (report)
         self._next_graph_check = 0.0
+        self._next_waiting_status = 0.0
         self.t_start = time.monotonic()
         self.last_progress = time.monotonic()
         self.timing = TickTiming(self.dt)
@@ -275,6 +277,10 @@ class PlantNode(Node):
         elif now >= self._next_graph_check:  # waiting: all at once, once a second
             self._next_graph_check = now + 1.0
             self._check_graph(now, self.watch.topics)
+        if not self.ready and now >= self._next_waiting_status:
+            # the monitor says "ready" once it has heard this status: five a second while waiting
+            self._next_waiting_status = now + WAITING_STATUS_PERIOD
+            self._publish_diagnostics()
         if not self.ready:
             if not self.missing_peers():
                 self._check_graph(now, self.watch.topics)  # and all as the run starts: a short run is checked too

@@ -3,6 +3,7 @@ launcher per host in its namespace, and the first cause when a host fails."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -108,9 +109,13 @@ def run_parts_on(net: SimulatedHosts, spec: RunSpec, layout: list[list[Part]], r
             if first_done is None and any(p.poll() == 0 for p in procs.values()):
                 first_done = time.monotonic()
             if first_done is not None and time.monotonic() - first_done > 30.0:
-                late = [f"host {i}" for i, p in procs.items() if p.poll() is None]
-                print(f"caterpillar launch: warning: {', '.join(late)} still running 30 s after the run ended; "
-                      f"stopping them", file=sys.stderr)
+                late = [i for i, p in procs.items() if p.poll() is None]
+                print(f"caterpillar launch: warning: {', '.join(f'host {i}' for i in late)} still running 30 s "
+                      f"after the run ended; stopping them (their stacks: in their logs)", file=sys.stderr)
+                for i in late:  # where it waits, for its log (the launcher's handler of SIGUSR1)
+                    with contextlib.suppress(OSError):
+                        procs[i].send_signal(signal.SIGUSR1)
+                time.sleep(1.0)
                 break
             time.sleep(0.1)
         for i, p in procs.items():

@@ -203,6 +203,7 @@ class Monitor:
     run_id: str = ""  # body states and plant status of another run are ignored
     name: str = "monitor"
     follow_state: bool = True
+    announce: bool = False  # say "ready" on /diagnostics: the run's monitor part, which the plant waits for
     samples: dict[int, Any] = field(default_factory=dict)
     last_tick: int = -1
     _last: Any = None  # the newest body state: its CDR bytes until somebody reads it (`last`)
@@ -244,13 +245,15 @@ class Monitor:
 
     def _announce(self) -> None:
         """Until the first body state arrives: "ready" on /diagnostics once this node's readers have
-        matched the plant's writers. The plant waits for it (expect_monitors): its own count of
-        subscribers is the writer's side of the match, and the reader's side can follow seconds
-        later (a discovery message repaired at the next heartbeat), by when a fast lockstep run is
-        over and its states reach the monitor in one late burst."""
+        matched the plant's writers and it has heard the plant's own status (the way the run's end
+        is told to it). The plant waits for it (expect_monitors): its own count of subscribers is
+        the writer's side of the match, and the reader's side can follow seconds later (a discovery
+        message repaired at the next heartbeat), by when a fast lockstep run is over and its states
+        reach the monitor in one late burst. Only the run's monitor part announces: another host's
+        launcher saying "ready" let a plant start before the monitor of a 3-host run had heard it."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-        if self.first_wall is not None:
+        if not self.announce or self.first_wall is not None or self.plant_heard is None:
             return
         subs = list(self.node.subscriptions)
         if any(sub.get_publisher_count() < 1 for sub in subs):
@@ -601,7 +604,7 @@ def run_parts(spec: RunSpec, parts: list[Part], *, log_dir: str | None = None, p
     every = max(1, round(spec.record_dt / spec.control_dt))
     name = "monitor" if has_monitor else "launcher_" + "_".join(p.slug for p in parts)[:60]
     monitor = Monitor(spec.domain, every, spec.masses, spec.run_id, name=name,
-                      follow_state=has_monitor or spec.respawn, environ=env)
+                      follow_state=has_monitor or spec.respawn, announce=has_monitor, environ=env)
     children = _part_children(spec, parts, run_dir, params_file, server_env)
     main_thread = threading.current_thread() is threading.main_thread()
     old_handler = signal.getsignal(signal.SIGTERM) if main_thread else None
