@@ -372,9 +372,24 @@ def test_switching_grip_mid_run_switches_the_gait(ros_domain, probe, tmp_path):
 
 
 def test_realtime_run_moves_forward_with_an_anterograde_wave(ros_domain, tmp_path):
-    out = launch("--config", "model_ii", "--masses", "12", "--duration", "25", "--realtime",
-                 "--set", "feedback=rescaled", domain=ros_domain, log_dir=tmp_path, timeout=120)
+    """A process per segment, as on boards, and recorded: the recording holds every message a node
+    says it published, the phases each segment sent as it was stopped included."""
+    from mcap.reader import make_reader
+
+    bag = tmp_path / "rt.mcap"
+    out = launch("--config", "model_ii", "--masses", "12", "--duration", "25", "--realtime", "--nodes-per-process", "1",
+                 "--set", "feedback=rescaled", "--record", str(bag), domain=ros_domain, log_dir=tmp_path, timeout=120)
     s = json.loads(out.stdout)
+    published: dict[str, int] = {}
+    for log in tmp_path.glob("*.log"):
+        for line in log.read_text().splitlines():
+            if line.startswith("published "):
+                published.update(json.loads(line[len("published "):]))
+    with open(bag, "rb") as f:  # read back by an independent reader
+        summary = make_reader(f).get_summary()
+    recorded = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    assert len([t for t in published if t.endswith("/phase")]) == 11 and published["/caterpillar/body/state"] > 2000
+    assert {t: recorded.get(t, 0) for t in published} == published
     assert s["distance_cm"] > 0.5
     assert s["phase_lag_rad"] > 1.0 and np.mean(s["pair_lags_rad"]) > 0
     rt = s["realtime"]

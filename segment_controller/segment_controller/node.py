@@ -339,6 +339,25 @@ class SegmentNode(Node):
         self.published += 1
 
 
+LAST_PHASE_ACK_S = 1.0  # s, at most, that a process's segments wait at their end for their last phases' acks
+
+
+def flush(nodes: list[SegmentNode], timeout: float = LAST_PHASE_ACK_S) -> None:
+    """At the end of a process, however its run ended: wait, `timeout` seconds at most in all,
+    until the reliable readers of every node's phase (the plant, the neighbours, a recorder)
+    have acknowledged its last one. A phase published as the node was stopped was otherwise
+    lost to the recording when the process ended first (one of 1,070 of a segment's phases, in
+    a real-time run on one host). A reader that left first is no longer waited for."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    for node in nodes:
+        try:
+            node.pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+        except Exception:  # a context already shut down (an external shutdown): nothing left to wait for
+            return
+
+
 def root_of_stall(nodes: list[SegmentNode], exc: Exception) -> Exception:
     """In a process of several lockstep nodes, the first timeout may be a node that waits on a
     stuck neighbour of the same process: report the one stuck at the earliest tick instead
@@ -381,6 +400,7 @@ def run_nodes(node_factories, args=None, executor: str = DEFAULT_EXECUTOR) -> in
                 return EXIT_TIMEOUT if isinstance(exc, InputTimeout) else EXIT_MIXED
             finally:
                 bound_shutdown()
+                flush(nodes)
                 for node in nodes:
                     node.finish()
                     node.destroy_node()

@@ -100,6 +100,7 @@ def main(args=None) -> None:
                 code = runtime.EXIT_TIMEOUT if isinstance(exc, runtime.InputTimeout) else runtime.EXIT_MIXED
             finally:
                 runtime.bound_shutdown()
+                segment_node.flush(segments)
                 for node in segments:
                     node.finish()
                     node.destroy_node()
