@@ -12,6 +12,7 @@ import json
 import math
 import os
 import random
+import signal
 import string
 import subprocess
 import sys
@@ -58,6 +59,17 @@ def test_shear_rules_and_a_segment_ignores_the_neighbours_resting_length():
     assert inputs.check_shear(Msg(shear=math.inf), "r", 1) == "non_finite"
     assert inputs.check_shear(Msg(shear=-2e6), "r", 1) == "out_of_range"
     assert inputs.check_phase(Msg(resting_length=math.nan), "r", 1) is None  # no max_length: a segment's view
+
+
+def test_a_flood_is_its_refusals_on_one_topic_and_their_rate_from_the_first_to_the_last():
+    d = inputs.Drops()
+    for i in range(inputs.FLOOD_MIN - 1):
+        d.add("foreign", "/t", "x", now=10.0 + i * 0.01)
+    d.add("future", "/other", now=50.0)
+    assert d.flood("/t") is None and d.flood("/other") is None  # too few to be a flood
+    d.add("non_finite", "/t", now=12.0)
+    n, rate = d.flood("/t")
+    assert n == inputs.FLOOD_MIN and rate == pytest.approx(inputs.FLOOD_MIN / 2.0)  # over 10.0 .. 12.0 s
 
 
 def test_the_tick_buffer_holds_a_bounded_window_whatever_arrives():
@@ -650,3 +662,80 @@ def test_a_publisher_whose_node_is_not_yet_known_is_named_once_its_node_info_arr
     assert "not reached" in names[1] and "UNKNOWN" not in names[1]
     once = Graph([[own, info(UNKNOWN_NODE, "x")]])
     assert len(publisher_names(once, "/t")) == 2 and once.asked == 1  # no wait: asks once
+
+
+FLOODER = r"""
+import sys, time
+import rclpy
+from caterpillar_msgs.msg import SegmentShear
+from segment_controller import wire
+from segment_controller.runtime import INPUT_QOS
+
+domain, run_id, seconds = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
+rclpy.init(domain_id=domain)
+node = rclpy.create_node("flooder")
+pub = node.create_publisher(SegmentShear, "/caterpillar/segment_3/shear", INPUT_QOS)  # the graph's QoS
+enc = wire.shear_encoder(3, run_id)
+time.sleep(1.0)  # matched
+print("flooding", flush=True)
+t0, n = time.monotonic(), 0
+while time.monotonic() - t0 < seconds:
+    for _ in range(100):
+        # ticks far ahead, every other one NaN: each is refused, none may count
+        pub.publish(enc.encode(0, 0, 10**9 + n, float("nan") if n % 2 else 0.5))
+        n += 1
+print(f"flooded {n}", flush=True)
+"""
+
+
+@pytest.mark.ros
+@pytest.mark.alone
+@pytest.mark.parametrize("copy_run_id", [False, True], ids=["no run id", "the run's id"])
+def test_a_flood_of_shears_either_leaves_the_run_equal_to_the_reference_or_stops_it_naming_who(
+        copy_run_id, ros_domain, tmp_path):
+    """An outside node publishes shears as fast as it can on segment_3/shear with the graph's QoS
+    (about 200,000 a second here; the nodes refuse each one), with no run id or with the run's.
+    Either the run goes on, and stopped after the flood it equals the reference, or it stops
+    within the input timeout of a starved input (10 s) and its error names the flooded topic,
+    how fast its inputs were refused, and its publishers by name, the flooder among them."""
+    from caterpillar_bringup.science import config, reference
+    from tests.conftest import UNTIL_STOPPED
+    from tests.helpers import wait_for_line
+
+    proc = _launch("--config", "model_ii", "--masses", "13", "--duration", str(UNTIL_STOPPED), domain=ros_domain,
+                   log_dir=tmp_path)
+    flooder = None
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete", 90)
+        run_id = _run_id(tmp_path) if copy_run_id else ""
+        flooder = subprocess.Popen([sys.executable, "-c", FLOODER, str(ros_domain), run_id, "25"],
+                                   stdout=subprocess.PIPE, text=True)
+        assert flooder.stdout.readline().strip() == "flooding"
+        t_flood, t_end = time.monotonic(), None
+        while flooder.poll() is None and time.monotonic() - t_flood < 120:
+            if t_end is None and proc.poll() is not None:
+                t_end = time.monotonic()
+            time.sleep(0.1)
+        ended = proc.poll() is not None
+        t_end = t_end or time.monotonic()
+        if not ended:
+            proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        for p in (flooder, proc):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    if ended:  # the flood starved a node: the run stopped, saying who and how fast
+        assert proc.returncode not in (0, 130), err
+        line = next(x for x in err.splitlines() if "error:" in x)
+        assert "/caterpillar/segment_3/shear was flooded" in line and " a second; its publishers: " in line, line
+        assert "/flooder" in line.split("its publishers: ", 1)[1], line
+        assert t_end - t_flood < 25.0 + 10.0 + 5.0, line  # within the input timeout of the flood at most
+    else:  # the run went on: nothing the flood sent reached the body
+        assert proc.returncode == 130, err
+        s = json.loads(out)
+        ticks = s["final_tick"]
+        ref = reference.simulate(config.load("model_ii", {"masses": 13, "duration": ticks * 0.01}))
+        np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(s["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)

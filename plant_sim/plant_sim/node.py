@@ -301,7 +301,22 @@ class PlantNode(Node):
             dropped = (f" ({self.drops.total} inputs dropped: "
                        + ", ".join(f"{n} {r}" for r, n in self.drops.by_reason.items() if n) + ")") if self.drops.total else ""
             raise PlantFailure(f"{self.get_fully_qualified_name()}: no input on {', '.join(missing)} "
-                               f"for tick {self.tick} within {limit:g} s{dropped}", EXIT_TIMEOUT)
+                               f"for tick {self.tick} within {limit:g} s{dropped}{self._flood_hint(missing)}",
+                               EXIT_TIMEOUT)
+
+    def _flood_hint(self, missing: list[str]) -> str:
+        """Who else publishes on this node's topics (a flood of a segment's shear starves that
+        segment, and the plant then waits for its phase), and how fast inputs were refused on the
+        topics it waits for."""
+        out = []
+        for topic in missing:
+            flood = self.drops.flood(topic)
+            if flood is not None:
+                names = ", ".join(runtime.publisher_names(self, topic, runtime.NAME_WAIT_S))
+                out.append(f"; {topic} was flooded: {flood[0]} of its inputs refused, {flood[1]:.0f} a second; "
+                           f"its publishers: {names}")
+        out += [f"; {self.watch.describe(t)}" for t in sorted(self.watch.duplicates)]
+        return "".join(out)
 
     def _check_graph(self, now: float, topics: list[str]) -> None:
         """Publishers on the topics of one node, by name: a second one is reported (by itself not an

@@ -18,6 +18,7 @@ Used by the segment node and the plant node alike; no rclpy, messages are read b
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 FRAME_ID = "body"
@@ -29,6 +30,7 @@ SHEAR_MAX = 1e6  # g cm s^-2; sensed shear is of order 1 (the robot's sensors re
 # history (1,000 samples): with 64 it refused the far end of it as "future", once, and stalled.
 WINDOW = 1024
 MAX_RUN_IDS = 16
+FLOOD_MIN = 100  # refused inputs on one topic from which a timeout names its publishers and their rate
 REASONS = ("foreign", "frame_id", "segment", "non_finite", "out_of_range", "past", "future", "repeat", "conflict",
            "malformed")
 
@@ -81,12 +83,16 @@ class Drops:
     by_topic: dict[str, dict[str, int]] = field(default_factory=dict)
     foreign_runs: dict[str, int] = field(default_factory=dict)
     other_runs: int = 0  # foreign messages beyond the first MAX_RUN_IDS run ids
+    span: dict[str, list[float]] = field(default_factory=dict)  # by topic: monotonic time of the first and last
 
-    def add(self, reason: str, topic: str, run_id: str = "") -> None:
-        """Count one input on `topic` refused for `reason`; a foreign one also under its `run_id` (in
-        `other_runs` once MAX_RUN_IDS run ids are counted)."""
+    def add(self, reason: str, topic: str, run_id: str = "", now: float | None = None) -> None:
+        """Count one input on `topic` refused for `reason` (at `now`, monotonic; default: the
+        clock's now); a foreign one also under its `run_id` (in `other_runs` once MAX_RUN_IDS run
+        ids are counted)."""
         self.by_reason[reason] += 1
         self.by_topic.setdefault(topic, dict.fromkeys(REASONS, 0))[reason] += 1
+        now = time.monotonic() if now is None else now
+        self.span.setdefault(topic, [now, now])[1] = now
         if reason == "foreign":
             if run_id in self.foreign_runs or len(self.foreign_runs) < MAX_RUN_IDS:
                 self.foreign_runs[run_id] = self.foreign_runs.get(run_id, 0) + 1
@@ -101,6 +107,15 @@ class Drops:
     def on(self, topic: str, reason: str) -> int:
         """The inputs on `topic` refused for `reason`."""
         return self.by_topic.get(topic, {}).get(reason, 0)
+
+    def flood(self, topic: str, at_least: int = FLOOD_MIN) -> tuple[int, float] | None:
+        """(inputs refused on `topic`, their rate per second over the time from the first to the
+        last) when at least `at_least` were refused; else None."""
+        n = sum(self.by_topic.get(topic, {}).values())
+        if n < at_least:
+            return None
+        first, last = self.span[topic]
+        return n, n / max(last - first, 1e-3)
 
 
 class TickBuffer:

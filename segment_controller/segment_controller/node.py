@@ -290,9 +290,10 @@ class SegmentNode(Node):
             waited = time.monotonic() - self.last_shear
             limit = self.timeout if self.running else self.discovery_timeout
             if waited > limit:
-                raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {self.subs['shear'].topic_name} "
+                shear = self.subs['shear'].topic_name
+                raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {shear} "
                                    f"for {waited:.1f} s (limit {limit:g} s): the plant is gone or cut off"
-                                   + self._foreign_hint())
+                                   + self._flood_hint([shear]) + self._foreign_hint())
             return
         waited = time.monotonic() - self.last_progress
         # Until a node is a few ticks in, the graph may still be discovering itself
@@ -308,10 +309,23 @@ class SegmentNode(Node):
 
     def stall(self, limit: float) -> str:
         """What this lockstep node is waiting for (which inputs, which tick), as a timeout reports it."""
-        missing = ", ".join(self.missing_inputs())
+        topics = self.missing_inputs()
         dropped = f" ({self.drops.total} inputs dropped: {_nonzero(self.drops.by_reason)})" if self.drops.total else ""
-        return (f"{self.get_fully_qualified_name()}: no input on {missing} for tick {self.tick} "
-                f"within {limit:g} s{dropped}" + self._foreign_hint())
+        return (f"{self.get_fully_qualified_name()}: no input on {', '.join(topics)} for tick {self.tick} "
+                f"within {limit:g} s{dropped}" + self._flood_hint(topics) + self._foreign_hint())
+
+    def _flood_hint(self, topics: list[str]) -> str:
+        """For each of `topics` on which many inputs were refused: how many, how fast, and who
+        publishes there (the graph's names): a flood fills the reader's history and the process's
+        CPU, and this run's own sample can then not get through in time."""
+        out = []
+        for topic in topics:
+            flood = self.drops.flood(topic)
+            if flood is not None:
+                names = ", ".join(publisher_names(self, topic, NAME_WAIT_S)) or "none left in the graph"
+                out.append(f"; {topic} was flooded: {flood[0]} of its inputs refused, {flood[1]:.0f} a second; "
+                           f"its publishers: {names}")
+        return "".join(out)
 
     def _foreign_hint(self) -> str:
         if not self.drops.foreign_runs:
