@@ -357,11 +357,14 @@ def test_losing_the_plant_host_stops_every_other_host_within_the_input_timeout(r
     for i in (1, 2):
         assert i in said and i in ended, (f"host {i} never said why it stopped", said, ended,
                                           (tmp_path / f"host{i}.log").read_text()[-2000:])
-        # the timeout after the plant's last word (it speaks once a second), and a poll period
-        assert said[i] <= timeout + 3.0, (said, ended)  # + 2 s for a loaded two-core machine
+        # each host stops on its own input timeout (its error says which limit it applied: the one
+        # given), soon after the plant's last word; the wall-clock bound only catches a host that
+        # never gives up (under the suite's load the first error has come 7.4 s, once 10.5 s, after the cut)
+        assert said[i] <= timeout + 10.0, (said, ended)
         assert ended[i] <= said[i] + 10.0, (said, ended)  # then every process stops (no hang)
         err = (tmp_path / f"host{i}.log").read_text()
-        assert re.search(r"lost the plant|no input on /caterpillar/segment_\d+/shear", err), err
+        assert re.search(r"lost the plant [^\n]*\(input timeout 4 s|"
+                         r"no input on [^\n]*/caterpillar/segment_\d+/shear[^\n]* (within 4 s|\(limit 4 s\))", err), err
 
 
 def _namespaces_of(pid: int) -> list[str]:

@@ -305,18 +305,11 @@ class PlantNode(Node):
                                EXIT_TIMEOUT)
 
     def _flood_hint(self, missing: list[str]) -> str:
-        """Who else publishes on this node's topics (a flood of a segment's shear starves that
-        segment, and the plant then waits for its phase), and how fast inputs were refused on the
-        topics it waits for."""
-        out = []
-        for topic in missing:
-            flood = self.drops.flood(topic)
-            if flood is not None:
-                names = ", ".join(runtime.publisher_names(self, topic, runtime.NAME_WAIT_S))
-                out.append(f"; {topic} was flooded: {flood[0]} of its inputs refused, {flood[1]:.0f} a second; "
-                           f"its publishers: {names}")
-        out += [f"; {self.watch.describe(t)}" for t in sorted(self.watch.duplicates)]
-        return "".join(out)
+        """A flood on the topics it waits for (runtime.flood_hint), and its own topics that another
+        node publishes on too (a flood of a segment's shear starves that segment, and the plant
+        then waits for its phase)."""
+        return runtime.flood_hint(self, self.drops, missing) + "".join(
+            f"; {self.watch.describe(t)}" for t in sorted(self.watch.duplicates))
 
     def _check_graph(self, now: float, topics: list[str]) -> None:
         """Publishers on the topics of one node, by name: a second one is reported (by itself not an

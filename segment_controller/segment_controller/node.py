@@ -48,6 +48,7 @@ from .runtime import (
     INPUT_QOS,
     NAME_WAIT_S,
     bound_shutdown,
+    flood_hint,
     graph_nodes,
     make_executor,
     publisher_names,
@@ -293,7 +294,7 @@ class SegmentNode(Node):
                 shear = self.subs['shear'].topic_name
                 raise InputTimeout(f"{self.get_fully_qualified_name()}: no input on {shear} "
                                    f"for {waited:.1f} s (limit {limit:g} s): the plant is gone or cut off"
-                                   + self._flood_hint([shear]) + self._foreign_hint())
+                                   + flood_hint(self, self.drops, [shear]) + self._foreign_hint())
             return
         waited = time.monotonic() - self.last_progress
         # Until a node is a few ticks in, the graph may still be discovering itself
@@ -312,20 +313,7 @@ class SegmentNode(Node):
         topics = self.missing_inputs()
         dropped = f" ({self.drops.total} inputs dropped: {_nonzero(self.drops.by_reason)})" if self.drops.total else ""
         return (f"{self.get_fully_qualified_name()}: no input on {', '.join(topics)} for tick {self.tick} "
-                f"within {limit:g} s{dropped}" + self._flood_hint(topics) + self._foreign_hint())
-
-    def _flood_hint(self, topics: list[str]) -> str:
-        """For each of `topics` on which many inputs were refused: how many, how fast, and who
-        publishes there (the graph's names): a flood fills the reader's history and the process's
-        CPU, and this run's own sample can then not get through in time."""
-        out = []
-        for topic in topics:
-            flood = self.drops.flood(topic)
-            if flood is not None:
-                names = ", ".join(publisher_names(self, topic, NAME_WAIT_S)) or "none left in the graph"
-                out.append(f"; {topic} was flooded: {flood[0]} of its inputs refused, {flood[1]:.0f} a second; "
-                           f"its publishers: {names}")
-        return "".join(out)
+                f"within {limit:g} s{dropped}" + flood_hint(self, self.drops, topics) + self._foreign_hint())
 
     def _foreign_hint(self) -> str:
         if not self.drops.foreign_runs:

@@ -32,7 +32,7 @@ from .errors import CaterpillarError, InputTimeout, MixedInputs, ParameterError
 __all__ = ["CaterpillarError", "ParameterError", "InputTimeout", "MixedInputs", "EXECUTORS", "DEFAULT_EXECUTOR",
            "STOP", "ros_context", "environment", "own_context", "close_in_time", "bound_shutdown", "SHUTDOWN_S",
            "make_executor", "spin",
-           "graph_nodes", "publisher_names", "UNKNOWN_NODE", "NAME_WAIT_S"]
+           "graph_nodes", "publisher_names", "flood_hint", "UNKNOWN_NODE", "NAME_WAIT_S"]
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -105,6 +105,21 @@ def publisher_names(node: Node, topic: str, wait: float = 0.0) -> list[str]:
         time.sleep(0.05)
     return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" if i.node_name != UNKNOWN_NODE
             else "a node whose name had not reached this graph" for i in infos]
+
+
+def flood_hint(node: Node, drops, topics: list[str]) -> str:
+    """For an input-timeout error: each of `topics` on which many inputs were refused
+    (`drops`, an inputs.Drops), how many, how fast, and who publishes there by name. A flood
+    fills the reader's history (one for every writer of the topic) and the process's CPU, and
+    the run's own sample then cannot get through in time."""
+    out = []
+    for topic in topics:
+        flood = drops.flood(topic)
+        if flood is not None:
+            names = ", ".join(publisher_names(node, topic, NAME_WAIT_S)) or "none left in the graph"
+            out.append(f"; {topic} was flooded: {flood[0]} of its inputs refused, {flood[1]:.0f} a second; "
+                       f"its publishers: {names}")
+    return "".join(out)
 
 
 STOP = threading.Event()  # set by SIGINT / SIGTERM: the spin loop ends between callbacks
