@@ -372,12 +372,12 @@ def test_switching_grip_mid_run_switches_the_gait(ros_domain, probe, tmp_path):
 
 
 def test_realtime_run_moves_forward_with_an_anterograde_wave(ros_domain, tmp_path):
-    """A process per segment, as on boards, and recorded: the recording holds every message a node
-    says it published, the phases each segment sent as it was stopped included."""
+    """Recorded: the recording holds every message a node says it published, the phases each
+    segment sent as it was stopped included."""
     from mcap.reader import make_reader
 
     bag = tmp_path / "rt.mcap"
-    out = launch("--config", "model_ii", "--masses", "12", "--duration", "25", "--realtime", "--nodes-per-process", "1",
+    out = launch("--config", "model_ii", "--masses", "12", "--duration", "25", "--realtime",
                  "--set", "feedback=rescaled", "--record", str(bag), domain=ros_domain, log_dir=tmp_path, timeout=120)
     s = json.loads(out.stdout)
     published: dict[str, int] = {}

@@ -664,6 +664,7 @@ def test_a_publisher_whose_node_is_not_yet_known_is_named_once_its_node_info_arr
     assert len(publisher_names(once, "/t")) == 2 and once.asked == 1  # no wait: asks once
 
 
+INPUT_TIMEOUT = 4.0  # s: the flood's run gives up on a starved input this soon
 FLOODER = r"""
 import sys, time
 import rclpy
@@ -696,14 +697,14 @@ def test_a_flood_of_shears_either_leaves_the_run_equal_to_the_reference_or_stops
     """An outside node publishes shears as fast as it can on segment_3/shear with the graph's QoS
     (about 200,000 a second here; the nodes refuse each one), with no run id or with the run's.
     Either the run goes on, and stopped after the flood it equals the reference, or it stops
-    within the input timeout of a starved input (10 s) and its error names the flooded topic,
+    on the input timeout of a starved input and its error names the flooded topic,
     how fast its inputs were refused, and its publishers by name, the flooder among them."""
     from caterpillar_bringup.science import config, reference
     from tests.conftest import UNTIL_STOPPED
     from tests.helpers import wait_for_line
 
-    proc = _launch("--config", "model_ii", "--masses", "13", "--duration", str(UNTIL_STOPPED), domain=ros_domain,
-                   log_dir=tmp_path)
+    proc = _launch("--config", "model_ii", "--masses", "13", "--duration", str(UNTIL_STOPPED),
+                   "--input-timeout", str(INPUT_TIMEOUT), domain=ros_domain, log_dir=tmp_path)
     flooder = None
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete", 90)
@@ -713,8 +714,9 @@ def test_a_flood_of_shears_either_leaves_the_run_equal_to_the_reference_or_stops
         assert flooder.stdout.readline().strip() == "flooding"
         t_flood, t_end = time.monotonic(), None
         while flooder.poll() is None and time.monotonic() - t_flood < 120:
-            if t_end is None and proc.poll() is not None:
+            if proc.poll() is not None:  # stopped: the flood has done what it could
                 t_end = time.monotonic()
+                break
             time.sleep(0.1)
         ended = proc.poll() is not None
         t_end = t_end or time.monotonic()
@@ -731,7 +733,8 @@ def test_a_flood_of_shears_either_leaves_the_run_equal_to_the_reference_or_stops
         line = next(x for x in err.splitlines() if "error:" in x)
         assert "/caterpillar/segment_3/shear was flooded" in line and " a second; its publishers: " in line, line
         assert "/flooder" in line.split("its publishers: ", 1)[1], line
-        assert t_end - t_flood < 25.0 + 10.0 + 5.0, line  # within the input timeout of the flood at most
+        assert f"within {INPUT_TIMEOUT:g} s" in line, line  # on the run's own input timeout
+        assert t_end - t_flood < 25.0 + INPUT_TIMEOUT + 10.0, line  # during the flood, or soon after it
     else:  # the run went on: nothing the flood sent reached the body
         assert proc.returncode == 130, err
         s = json.loads(out)
