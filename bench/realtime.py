@@ -5,11 +5,12 @@ per segment, `--respawn` and a recorder on (a run as it is meant to run on hosts
 `--seconds` of wall clock; the hosts run are network namespaces on this machine (root), the
 default layout of `launch --hosts H` (the plant on host 0, the segments split over the others,
 the recorder beside the monitor). Runs alternate (one host, H hosts, H hosts, one host, ...)
-so the machine's drift falls on both. `--secure CERTS` runs both layouts over TLS.
+so the machine's drift falls on both. `--secure` runs both layouts over TLS.
 
 For each layout: the plant's ticks, missed and late ticks (and missed as a share of the
-ticks), its control-loop jitter (p50, p99, max), the ticks it ran on a stale input, and the messages that a node said it published and its recording
-lacks (read back with the mcap package).
+ticks), its control-loop jitter (p50, p99, max), the ticks it ran on a stale input, and the
+messages that a node said it published and its recording lacks (read back with the mcap
+package).
 
     scripts/env.sh python bench/realtime.py [--hosts 3] [--repeats 3] [--seconds 15] [--secure]
 
@@ -51,11 +52,11 @@ def launch(hosts: int, args, certs: Path | None, work: Path, k: int) -> dict:
     row["missed_pct"] = 100.0 * row["missed"] / max(row["ticks"], 1.0)
     row["ticks_per_s"] = summary["timing"]["ticks_per_s"]
     recorded, published = _recorded(bag), _published(work / f"logs{k}")
+    short = {topic: (n, recorded.get(topic, 0)) for topic, n in published.items() if recorded.get(topic, 0) < n}
+    for topic, (n, got) in short.items():
+        print(f"  {topic}: {n} published, {got} recorded", file=sys.stderr)
     row["recorded"] = sum(recorded.values())
-    row["missing"] = sum(max(0, n - recorded.get(topic, 0)) for topic, n in published.items())
-    for topic, n in published.items():
-        if recorded.get(topic, 0) < n:
-            print(f"  {topic}: {n} published, {recorded.get(topic, 0)} recorded", file=sys.stderr)
+    row["missing"] = sum(n - got for n, got in short.values())
     bag.unlink(missing_ok=True)
     return row
 
@@ -104,7 +105,8 @@ def main(argv=None) -> int:
 
         certs = work / "certs"
         tls.make_certs(certs, [f"host{i}" for i in range(args.hosts)] + ["local"])
-    rows: dict[int, list[dict]] = {1: [], args.hosts: []}
+    name = {1: "one_host", args.hosts: f"{args.hosts}_hosts"}
+    rows: dict[int, list[dict]] = {h: [] for h in name}
     load = [os.getloadavg()[0]]
     k = 0
     for r in range(args.repeats):
@@ -119,19 +121,16 @@ def main(argv=None) -> int:
                   f"{row['missing']:.0f} missing "
                   f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    layouts = {f"{h}_hosts" if h > 1 else "one_host": {f: statistics.median(x[f] for x in rows[h]) for f in rows[h][0]}
-               for h in rows}
+    layouts = {name[h]: {f: statistics.median(x[f] for x in rows[h]) for f in rows[h][0]} for h in rows}
     result = {"masses": args.masses, "hosts": args.hosts, "repeats": args.repeats, "seconds": args.seconds,
               "secure": args.secure, "load_average": [min(load), max(load)], "layouts": layouts,
-              "missed_pct_worst": {name: max(x["missed_pct"] for x in rows[h])
-                                   for name, h in zip(layouts, rows)}}
+              "missed_pct_worst": {name[h]: max(x["missed_pct"] for x in rows[h]) for h in rows}}
     print(f"\nreal time at 100 Hz, Model ii N = {args.masses}, {'secure' if args.secure else 'plain'}, a process "
           f"per segment, --respawn, recorder on; medians of {args.repeats} runs each, interleaved; load average "
           f"{min(load):.1f}-{max(load):.1f}")
-    names = list(layouts)
-    print(f"{'':22s}" + "".join(f"{n:>12s}" for n in names))
-    for f in layouts[names[0]]:
-        print(f"{f:22s}" + "".join(f"{layouts[n][f]:12.2f}" for n in names))
+    print(f"{'':22s}" + "".join(f"{n:>12s}" for n in layouts))
+    for f in layouts[name[1]]:
+        print(f"{f:22s}" + "".join(f"{row[f]:12.2f}" for row in layouts.values()))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))
     print(json.dumps(result))

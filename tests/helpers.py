@@ -3,6 +3,7 @@ simulated hosts (network namespaces). The fixtures built on them are in conftest
 
 from __future__ import annotations
 
+import json
 import os
 import threading
 import time
@@ -105,3 +106,13 @@ def wait_running(tmp_path: Path, host: int = 0, timeout: float = 120.0) -> None:
     while not (log.exists() and "graph complete" in log.read_text(errors="replace")):
         assert time.monotonic() < deadline, "the plant never started"
         time.sleep(0.05)
+
+
+def published_counts(log_dir: Path) -> dict[str, int]:
+    """What the nodes of a run say they published (the "published {...}" line of each log)."""
+    out: dict[str, int] = {}
+    for log in log_dir.glob("*.log"):
+        for line in log.read_text(errors="replace").splitlines():
+            if line.startswith("published "):
+                out.update(json.loads(line[len("published "):]))
+    return out

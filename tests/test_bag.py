@@ -8,13 +8,13 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from caterpillar_bringup.bag import reader, schema
 from caterpillar_bringup.bag.writer import BagWriter
+from tests.helpers import published_counts
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 
@@ -42,16 +42,6 @@ def recorded_run(tmp_path_factory, domains):
     return bag, json.loads(out.stdout), d
 
 
-def _reported(log_dir: Path) -> dict[str, int]:
-    """What the nodes say they published (their last stderr lines)."""
-    out: dict[str, int] = {}
-    for log in log_dir.glob("*.log"):
-        for line in log.read_text(errors="replace").splitlines():
-            if line.startswith("published "):
-                out.update(json.loads(line[len("published "):]))
-    return out
-
-
 def test_lockstep_recording_holds_every_message(recorded_run):
     bag, summary, log_dir = recorded_run
     bi = reader.info(bag)
@@ -63,7 +53,7 @@ def test_lockstep_recording_holds_every_message(recorded_run):
         expected[f"/caterpillar/segment_{k}/shear"] = n + 1
         expected[f"/caterpillar/segment_{k}/phase"] = n + 2
     assert counts == expected
-    assert counts == _reported(log_dir)  # ... and what every node reports having published
+    assert counts == published_counts(log_dir)  # ... and what every node reports having published
     assert bi.profile == "ros2"
 
 
@@ -93,7 +83,7 @@ def test_a_recorder_frozen_for_a_second_still_holds_every_message(ros_domain, tm
             proc.kill()
     assert proc.returncode == 0, err
     counts = {name: t.count for name, t in reader.info(bag).topics.items()}
-    assert counts == _reported(tmp_path), err  # every message every node published
+    assert counts == published_counts(tmp_path), err  # every message every node published
 
 
 def test_rosbags_reads_every_message_with_the_published_values(recorded_run):

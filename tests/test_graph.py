@@ -20,7 +20,7 @@ import pytest
 
 from caterpillar_bringup.science import analysis, config, reference
 from tests.conftest import UNTIL_STOPPED
-from tests.helpers import wait_for_line
+from tests.helpers import published_counts, wait_for_line
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 pytestmark = pytest.mark.ros
@@ -380,11 +380,7 @@ def test_realtime_run_moves_forward_with_an_anterograde_wave(ros_domain, tmp_pat
     out = launch("--config", "model_ii", "--masses", "12", "--duration", "25", "--realtime",
                  "--set", "feedback=rescaled", "--record", str(bag), domain=ros_domain, log_dir=tmp_path, timeout=120)
     s = json.loads(out.stdout)
-    published: dict[str, int] = {}
-    for log in tmp_path.glob("*.log"):
-        for line in log.read_text().splitlines():
-            if line.startswith("published "):
-                published.update(json.loads(line[len("published "):]))
+    published = published_counts(tmp_path)
     with open(bag, "rb") as f:  # read back by an independent reader
         summary = make_reader(f).get_summary()
     recorded = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
