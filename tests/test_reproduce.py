@@ -42,6 +42,18 @@ def test_reproduce_quick_writes_figures_json_and_table(tmp_path):
     # rescaled reading really is sigma x the documented scale
     assert res["rescaled_feedback_scale"] == config.RESCALED_FEEDBACK_SCALE
     assert 0 < reported["phase_lag_rad"] < 2 * math.pi
+    # the map the paper never drew: its figure, its sentence in results.md, and its table's rows are the
+    # reference integrator's (one recomputed here)
+    assert (tmp_path / "map_sigma_epsilon.png").read_bytes().startswith(PNG_MAGIC)
+    assert res["map"]["points"] == 3 * len(plan["map_sigma"]) * len(plan["map_epsilon"]) * plan["seeds"]
+    assert res["map"]["sentence"] in table and "no wave" in res["map"]["sentence"]
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(tmp_path / "map" / "explore.parquet").to_pylist()
+    row = next(r for r in rows if (r["layout"], r["sigma"], r["epsilon"]) == ("model_iii", 0.4, 0.1))
+    cfg = config.load("model_ii", {"layout": "model_iii", "sigma": 0.4, "epsilon": 0.1, "duration": plan["map_duration"]})
+    direct = analysis.summarize_trajectory(reference.simulate(cfg, record_dt=plan["record_dt"]))
+    assert (row["speed_cm_s"], row["gait"]) == (direct["speed_cm_s"], direct["gait"])
 
 
 def test_reproduce_loads_the_same_configs_as_config_load():

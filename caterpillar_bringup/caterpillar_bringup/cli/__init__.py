@@ -22,6 +22,7 @@ from . import (
     discovery_server,
     echo,
     emulate_robot,
+    explore,
     foxglove,
     graph,
     hz,
@@ -58,6 +59,7 @@ VERBS = (
     ('check-board', check_board),
     ('demo', demo),
     ('reproduce', reproduce),
+    ('explore', explore),
 )
 
 

@@ -2,7 +2,9 @@
 
 Writes to OUT: fig4.png, fig5_<reading>.png, fig7.png, fig9.png, scale_scan.png,
 results.json and results.md (each claim of the paper beside the measured
-number, for both readings of the feedback scale).
+number, for both readings of the feedback scale), and a map the paper never drew
+(map_sigma_epsilon.png, its table in map/: the gait over feedback and coupling,
+run by explore.py on an embedded Dask cluster).
 
 Nothing here tunes the model: the "printed" reading uses table 1 as printed;
 the "rescaled" reading multiplies sigma by config.RESCALED_FEEDBACK_SCALE, and
@@ -23,7 +25,7 @@ import numpy as np
 
 from plant_sim.chain import friction_coefficient
 
-from . import analysis, config, figures, reference
+from . import analysis, config, explore, figures, maps, reference
 
 MODELS = ("model_i", "model_ii", "model_iii")
 LABEL = {"model_i": "Model (i)", "model_ii": "Model (ii)", "model_iii": "Model (iii)",
@@ -45,12 +47,17 @@ class Plan:
     p_values: tuple[float, ...]
     scales: tuple[float, ...]
     record_dt: float = 0.05
+    # the map the paper never drew (`run_map`): gait and speed over sigma x epsilon for each model, at p = 10
+    map_duration: float = 200.0
+    map_sigma: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6)
+    map_epsilon: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)
 
 
 FULL = Plan(duration=600.0, sweep_duration=400.0, robot_duration=300.0, seeds=3,
             p_values=(10.0, 5.0, 2.0, 1.0, 0.5, 0.2, 0.1, 0.05), scales=(1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0))
 QUICK = Plan(duration=60.0, sweep_duration=40.0, robot_duration=40.0, seeds=1,
-             p_values=(10.0, 1.0, 0.1), scales=(1.0, 5.0, 10.0), record_dt=0.1)
+             p_values=(10.0, 1.0, 0.1), scales=(1.0, 5.0, 10.0), record_dt=0.1,
+             map_duration=40.0, map_sigma=(0.0, 0.1, 0.4, 1.6), map_epsilon=(0.0, 0.1, 0.4))
 
 
 @functools.cache
@@ -161,6 +168,59 @@ def run_sweeps_and_scan(plan: Plan, rds: dict[str, dict[str, Any]], progress: bo
 def run_robot(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
     """The robot, crawling and inching, every seed, every reading in one batch: {reading: (trajectory, per config)}."""
     return _run_configs(plan, rds, ("robot_crawling", "robot_inching"), plan.robot_duration, progress)
+
+
+def run_map(plan: Plan, outdir: Path, progress: bool) -> dict[str, Any]:
+    """The map the paper never drew: gait and speed over sigma x epsilon for Models (i)-(iii) at
+    p = 10 (every seed), run by `explore` on an embedded Dask cluster into OUT/map/, drawn to
+    OUT/map_sigma_epsilon.png; returns its sentence (`map_sentence`) and its cells."""
+    spec = explore.Spec(config="model_ii", duration=plan.map_duration, seeds=tuple(range(plan.seeds)),
+                        grid={"layout": list(MODELS), "epsilon": list(plan.map_epsilon), "sigma": list(plan.map_sigma)},
+                        record_dt=plan.record_dt, source="reproduce")
+    res = explore.explore(spec, outdir / "map", progress=progress)
+    rows = res.table.to_pylist()
+    maps.draw(rows, "sigma", "epsilon", outdir / "map_sigma_epsilon.png", facet="layout",
+              title=f"gait over feedback (sigma) and coupling (epsilon), p = 10, {plan.map_duration:g} s, "
+                    f"{plan.seeds} seed(s)")
+    per_model = {m: maps.cells([r for r in rows if r["layout"] == m], "sigma", "epsilon") for m in MODELS}
+    return {"sentence": map_sentence(per_model), "points": res.points,
+            "cells": {m: [{"sigma": k[0], "epsilon": k[1], **v} for k, v in sorted(c.items())]
+                      for m, c in per_model.items()}}
+
+
+def crawl_boundary(cells: dict[tuple, dict[str, Any]]) -> dict[float, float | None]:
+    """Per epsilon > 0: the smallest sigma from which on every cell crawls (None: never)."""
+    out = {}
+    for eps in sorted({e for _, e in cells if e > 0}):
+        row = sorted((s, v["gait"]) for (s, e), v in cells.items() if e == eps)
+        out[eps] = next((s for i, (s, _) in enumerate(row) if all(g == "crawling" for _, g in row[i:])), None)
+    return out
+
+
+_VERB = {"crawling": "crawls", "inching": "inches", "retrograde": "goes retrograde", "stalled": "stalls",
+         "no wave": "forms no wave"}
+
+
+def map_sentence(per_model: dict[str, dict[tuple, dict[str, Any]]]) -> str:
+    """What the sigma x epsilon map shows, in numbers read from its cells."""
+    unfed = [v for c in per_model.values() for (s, e), v in c.items() if s == 0 and e > 0]
+    no_wave = sum(v["gait"] == "no wave" for v in unfed)
+    fed = {m: [v["gait"] for (s, _), v in c.items() if s > 0] for m, c in per_model.items()}
+    share = {m: {g: sum(x == g for x in gs) for g in set(gs)} for m, gs in fed.items()}
+    boundary = crawl_boundary(per_model["model_ii"])
+    known = [(e, s) for e, s in boundary.items() if s is not None]
+    rises = len(known) >= 2 and all(b[1] >= a[1] for a, b in zip(known, known[1:])) and known[-1][1] > known[0][1]
+    parts = [f"Without feedback (sigma = 0) but with coupling (epsilon > 0), {no_wave} of {len(unfed)} cells end "
+             "with no wave (the segments in step, the body going nowhere)."]
+    for m in MODELS:
+        n = len(fed[m])
+        top = sorted(share[m].items(), key=lambda kv: -kv[1])
+        parts.append(f"With feedback, {LABEL[m]} " + ", ".join(f"{_VERB[g]} in {k}" for g, k in top) + f" of {n} cells.")
+    if known:
+        parts.append("Model (ii) crawls from " + "; ".join(f"sigma = {s:g} at epsilon = {e:g}" for e, s in known)
+                     + (" on: the feedback has to outweigh a stronger coupling, so where crawling and inching separate "
+                        "moves to larger sigma as epsilon grows." if rises else " on."))
+    return " ".join(parts)
 
 
 # --------------------------------------------------------------------------- claims
@@ -420,7 +480,12 @@ def markdown(res: dict[str, Any]) -> str:
     sps = res["smallest_passing_scale"]
     lines += ["", "Smallest scanned scale at which all three phase-shift claims hold: "
               f"{'none' if sps is None else f'{sps:g}'}.", "",
-              "Figures: fig4.png, fig5_printed.png, fig5_rescaled.png, fig7.png, fig9.png, scale_scan.png.", ""]
+              "## A map the paper never drew", "",
+              f"map_sigma_epsilon.png: the gait and the speed over sigma (feedback) and epsilon (coupling) for each "
+              f"model at p = 10, {plan['map_duration']:g} s per point, {res['map']['points']} points (table: map/explore.parquet). "
+              + res["map"]["sentence"], "",
+              "Figures: fig4.png, fig5_printed.png, fig5_rescaled.png, fig7.png, fig9.png, scale_scan.png, "
+              "map_sigma_epsilon.png.", ""]
     return "\n".join(lines)
 
 
@@ -453,6 +518,7 @@ def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool
     fig7(robot_trajs, plan.seeds, outdir / "fig7.png")
     fig9(sweeps, outdir / "fig9.png")
     fig_scale(scan, config.RESCALED_FEEDBACK_SCALE, outdir / "scale_scan.png")
+    res["map"] = run_map(plan, outdir, progress)
     res["wall_time_s"] = time.perf_counter() - t0  # simulations, summaries and figures
     crawl_vs_inch(outdir / "crawl_vs_inch.gif", quick=quick, progress=progress)  # not in wall_time_s: the animation
     (outdir / "results.json").write_text(json.dumps(res, indent=1))
