@@ -66,10 +66,13 @@ def test_a_bad_spec_is_refused_naming_the_key(tmp_path, text, names):
     assert names in str(info.value) and "spec.yaml" in str(info.value)
 
 
-def test_a_bad_value_is_refused_naming_the_point(tmp_path):
+def test_a_bad_value_is_refused_naming_the_point_before_any_work(tmp_path):
     spec = explore.load_spec(spec_of("config: model_ii\nduration: 5\ngrid: {p: [1.0, -2.0]}\n", tmp_path))
     with pytest.raises(explore.SpecError, match=r"the point \{'p': -2.0\}: invalid parameter p"):
         explore.design(spec)
+    with pytest.raises(explore.SpecError, match=r"the point \{'sigma': -1.0\}"):
+        explore.explore(explore.load_spec(spec_of("config: model_ii\nduration: 5\nlhs: {n: 3, ranges: {sigma: [-1, 1]}}\n",
+                                                  tmp_path)), tmp_path / "out", scheduler="tcp://unused:1")
 
 
 def test_the_grid_is_every_combination_in_the_specs_order_with_every_seed(tmp_path):
@@ -148,10 +151,10 @@ def test_a_row_is_the_reference_integrators_own_summary_whatever_the_batch():
 def test_batches_keep_apart_what_cannot_share_a_batch_and_respect_the_size():
     base = config.load("model_ii", {"duration": 5.0})
     todo = [(str(i), base.replace(masses=5 + i % 2, sigma=0.01 * i)) for i in range(21)]
-    work = explore.batches(todo, 4)
+    work = list(explore.batches(todo, 4))
     assert sorted(k for b in work for k, _ in b) == sorted(k for k, _ in todo)
     assert all(len(b) <= 4 and len({p["masses"] for _, p in b}) == 1 for b in work)
-    assert len(work) == 3 + 3  # 11 points of 5 masses in 3 tasks, 10 of 6 masses in 3
+    assert sorted(len(b) for b in work) == [2, 3, 4, 4, 4, 4]  # 11 points of 5 masses: 4 + 4 + 3; 10 of 6: 4 + 4 + 2
     assert explore.auto_batch(10_000, 2) == explore.MAX_BATCH and explore.auto_batch(8, 2) == 1
 
 

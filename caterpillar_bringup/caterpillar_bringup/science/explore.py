@@ -40,12 +40,14 @@ import contextlib
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
+import pickle
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -69,7 +71,7 @@ _CODE_FILES = ("plant_sim/compiled.py", "plant_sim/chain.py", "plant_sim/layouts
                "segment_controller/oscillator.py", "science/kernel.py", "science/reference.py",
                "science/analysis.py", "science/config.py", "science/explore.py")
 CONNECT_TIMEOUT = "20s"  # to reach an existing cluster's scheduler
-MAX_BATCH = 256  # points per task at most: long enough for the kernel's loops over runs
+MAX_BATCH = 256  # points per task at most: long enough for the kernel's loops over runs, short enough to share out
 
 
 class SpecError(config.ConfigError):
@@ -296,24 +298,47 @@ def _sampled(spec: Spec) -> list[dict[str, Any]]:
     return points
 
 
-def design(spec: Spec) -> list[config.ModelConfig]:
+def iter_design(spec: Spec) -> Iterator[config.ModelConfig]:
     """Every point of the study as a validated config, in the design's order: the grid's
     combinations (its keys in the spec's order, the last varying fastest), each crossed with
     the sampled points, each with every seed. A bad value is refused naming the point."""
     base = config.load(spec.config)
-    grid_points = [dict(zip(spec.grid, combo)) for combo in itertools.product(*spec.grid.values())]
     seeds = spec.seeds if spec.seeds is not None else (base.seed,)
-    cfgs = []
-    for g in grid_points:
-        for s in _sampled(spec):
+    sampled = _sampled(spec)
+    for combo in itertools.product(*spec.grid.values()):
+        g = dict(zip(spec.grid, combo))
+        for s in sampled:
             for seed in seeds:
                 point = {**spec.fixed, **g, **s, "seed": seed, "duration": spec.duration}
                 try:
-                    cfgs.append(config.from_mapping(point, base=base))
+                    yield config.from_mapping(point, base=base)
                 except ParameterError as exc:
-                    shown = {k: v for k, v in {**g, **s}.items()}
-                    raise SpecError(f"study spec {spec.source}: the point {shown}: {exc}") from None
-    return cfgs
+                    raise SpecError(f"study spec {spec.source}: the point {dict(**g, **s)}: {exc}") from None
+
+
+def design(spec: Spec) -> list[config.ModelConfig]:
+    """iter_design as a list."""
+    return list(iter_design(spec))
+
+
+def check_values(spec: Spec) -> None:
+    """Refuse, before any work, a value of the grid or an end of a range that no point could take
+    (each on the base config with the fixed parameters); the error names the point."""
+    base = config.load(spec.config)
+    trials = [{name: v} for name, values in spec.grid.items() for v in values]
+    for name, r in spec.ranges.items():
+        trials += [{name: v} for v in r["choices"]] if "choices" in r else [{name: r["low"]}, {name: r["high"]}]
+    for point in trials or [{}]:
+        try:
+            config.from_mapping({**spec.fixed, **point, "duration": spec.duration}, base=base)
+        except ParameterError as exc:
+            raise SpecError(f"study spec {spec.source}: the point {point}: {exc}") from None
+
+
+def size(spec: Spec) -> int:
+    """How many points the study has (grid combinations x sampled points x seeds)."""
+    n = math.prod(len(v) for v in spec.grid.values()) * (spec.n if spec.design else 1)
+    return n * (len(spec.seeds) if spec.seeds is not None else 1)
 
 
 # --------------------------------------------------------------------------- keys
@@ -338,16 +363,25 @@ def _code_version() -> str:
 CODE_VERSION = _code_version()
 
 
+_PARAMETERS = tuple(name for name in config.FIELDS if name != "name")
+
+
 def parameters(cfg: config.ModelConfig) -> dict[str, Any]:
-    """What a row's result depends on: every parameter of the config but its name."""
-    p = cfg.to_parameters()
-    p.pop("name")
+    """What a row's result depends on: every parameter of the config but its name (alpha as a
+    list, left out when None: config.ModelConfig.to_parameters without the name)."""
+    p = {name: getattr(cfg, name) for name in _PARAMETERS}
+    if p["alpha"] is None:
+        del p["alpha"]
+    else:
+        p["alpha"] = list(p["alpha"])
     return p
 
 
-def point_key(cfg: config.ModelConfig, record_dt: float, code: str = CODE_VERSION) -> str:
-    """The hash that keys a point's row: every parameter, the sampling and the code version."""
-    doc = json.dumps({"parameters": parameters(cfg), "record_dt": float(record_dt), "code": code},
+def point_key(cfg: config.ModelConfig | Mapping[str, Any], record_dt: float, code: str = CODE_VERSION) -> str:
+    """The hash that keys a point's row: every parameter (of a config, or its `parameters`), the
+    sampling and the code version."""
+    params = parameters(cfg) if isinstance(cfg, config.ModelConfig) else cfg
+    doc = json.dumps({"parameters": params, "record_dt": float(record_dt), "code": code},
                      sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(doc.encode()).hexdigest()[:24]
 
@@ -397,23 +431,38 @@ def run_batch(points: Sequence[tuple[str, dict[str, Any]]], record_dt: float) ->
     return [{"key": key, **params, **measure(traj, r)} for r, (key, params) in enumerate(points)]
 
 
+def run_task(points: bytes, record_dt: float) -> bytes:
+    """A study's Dask task: the pickled (key, parameters) points run by run_batch, their rows
+    returned as a Parquet part (bytes), so the client only writes them to a file and the rows
+    cross the network in columns."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    sink = pa.BufferOutputStream()
+    pq.write_table(_part_table(run_batch(pickle.loads(points), record_dt)), sink)
+    return sink.getvalue().to_pybytes()
+
+
 # --------------------------------------------------------------------------- the table
 
-def _batch_group(cfg: config.ModelConfig) -> tuple:
-    """What the points of one batch must share (reference.simulate)."""
-    return (cfg.masses, cfg.dt, cfg.control_dt, cfg.integrator, cfg.waveform, cfg.shear_source, cfg.duration)
+_BATCH_KEYS = ("masses", "dt", "control_dt", "integrator", "waveform", "shear_source", "duration")
 
 
-def batches(todo: Sequence[tuple[str, config.ModelConfig]], size: int) -> list[list[tuple[str, dict[str, Any]]]]:
-    """Points cut into tasks of at most `size`, each of points that can share a batch."""
+def batches(todo: Iterable[tuple[str, config.ModelConfig | dict[str, Any]]],
+            size: int) -> Iterator[list[tuple[str, dict[str, Any]]]]:
+    """(key, config or its `parameters`) points cut into tasks of `size` points (the last of each
+    kind fewer), each of points that can share a batch (the same N, schedule and duration:
+    reference.simulate); a task is yielded as soon as it is full, so the first starts while the
+    rest of the design is still being read."""
     groups: dict[tuple, list] = {}
-    for key, cfg in todo:
-        groups.setdefault(_batch_group(cfg), []).append((key, parameters(cfg)))
-    out = []
-    for pts in groups.values():
-        n = math.ceil(len(pts) / size)
-        out += [pts[i * len(pts) // n:(i + 1) * len(pts) // n] for i in range(n)]
-    return out
+    for key, point in todo:
+        params = parameters(point) if isinstance(point, config.ModelConfig) else point
+        group = groups.setdefault(tuple(params[k] for k in _BATCH_KEYS), [])
+        group.append((key, params))
+        if len(group) == size:
+            yield group[:]
+            group.clear()
+    yield from (g for g in groups.values() if g)
 
 
 def auto_batch(points: int, workers: int) -> int:
@@ -450,13 +499,13 @@ def _part_table(rows: list[dict[str, Any]]):
     return pa.Table.from_pylist([{k: r.get(k) for k in part.names} for r in rows], schema=part)
 
 
-def read_parts(parts: Path) -> dict[str, dict[str, Any]]:
-    """The rows already computed under `parts` (key -> row). A part cut short by a crash is
-    never seen: each is written to a temporary name and renamed when complete."""
+def read_parts(parts: Path, files: Iterable[Path] | None = None) -> dict[str, dict[str, Any]]:
+    """The rows already computed under `parts` (or in `files`), key -> row. A part cut short by a
+    crash is never seen: each is written to a temporary name and renamed when complete."""
     import pyarrow.parquet as pq
 
     rows = {}
-    for f in sorted(parts.glob("part-*.parquet")):
+    for f in sorted(parts.glob("part-*.parquet") if files is None else files):
         for row in pq.read_table(f).to_pylist():
             rows[row["key"]] = row
     return rows
@@ -490,11 +539,16 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         with client:
             yield client
         return
+    import dask
+
     from . import kernel
 
     n = workers or kernel.default_threads()
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=40) as cluster, Client(cluster) as client:
+    # the workers' statistical profiler samples the task's thread every 10 ms: about 5 % of a task here
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
         yield client
 
 
@@ -505,59 +559,77 @@ def explore(spec: Spec | str | os.PathLike, out: str | os.PathLike, *, scheduler
     point already there is not computed again. The work runs on `client`, or on the cluster
     at `scheduler`, or on an embedded LocalCluster of `workers` processes."""
     spec = spec if isinstance(spec, Spec) else load_spec(spec)
-    cfgs = design(spec)
-    keys = [point_key(c, spec.record_dt) for c in cfgs]
+    check_values(spec)
     outdir = Path(out)
     parts = outdir / "parts"
     parts.mkdir(parents=True, exist_ok=True)
     done = read_parts(parts)
-    todo = list({k: c for k, c in zip(keys, cfgs) if k not in done}.items())  # a repeated point runs once
-    tasks = 0
-    if todo:
-        with contextlib.ExitStack() as stack:
+    keys: list[str] = []
+    counts = {"todo": 0, "tasks": 0}
+
+    def todo() -> Iterator[tuple[str, dict[str, Any]]]:
+        seen = set()
+        for cfg in iter_design(spec):
+            params = parameters(cfg)
+            key = point_key(params, spec.record_dt)
+            keys.append(key)
+            if key not in done and key not in seen:  # a repeated point runs once
+                seen.add(key)
+                counts["todo"] += 1
+                yield key, params
+
+    with contextlib.ExitStack() as stack:
+        pending = todo()
+        first = next(pending, None)
+        if first is not None:
             if client is None:
                 client = stack.enter_context(dask_client(scheduler, workers))
             n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
-            size = spec.batch or auto_batch(len(todo), n_workers)
-            work = batches(todo, size)
-            tasks = len(work)
-            done.update(_run(client, work, spec.record_dt, parts, progress, len(cfgs), len(cfgs) - len(todo)))
-    table = _table(spec, cfgs, keys, done)
+            per_task = spec.batch or auto_batch(size(spec) - len(done), n_workers)
+            work = batches(itertools.chain([first], pending), per_task)
+            done.update(_run(client, work, spec.record_dt, parts, progress, size(spec), counts))
+    table = _table(spec, keys, done)
     _write_tables(table, outdir, csv)
-    return Result(table=table, path=outdir / "explore.parquet", points=len(cfgs), computed=len(todo), tasks=tasks)
+    return Result(table=table, path=outdir / "explore.parquet", points=len(keys), computed=counts["todo"],
+                  tasks=counts["tasks"])
 
 
-def _run(client, work, record_dt: float, parts: Path, progress: bool, total: int, already: int) -> dict[str, dict]:
-    """Submit the tasks, write each one's rows to a part as it finishes; return the rows."""
-    import pyarrow.parquet as pq
+def _run(client, work: Iterable, record_dt: float, parts: Path, progress: bool, total: int,
+         counts: dict[str, int]) -> dict[str, dict]:
+    """Submit the tasks as `work` yields them, then write each one's part to a file as it
+    finishes; return their rows. counts["todo"] is the points to compute once `work` is spent."""
     from distributed import as_completed
 
+    futures = {}
     bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, initial=already, unit="point", desc="explore", mininterval=0.5, smoothing=0.1)
-    rows: dict[str, dict] = {}
-    futures = []
-    for pts in work:
-        name = hashlib.sha256("".join(k for k, _ in pts).encode()).hexdigest()[:20]
-        futures.append(client.submit(run_batch, pts, record_dt, key=f"explore-{name}", pure=False))
+    written = []
     try:
+        for pts in work:
+            name = hashlib.sha256("".join(k for k, _ in pts).encode()).hexdigest()[:20]
+            # one opaque argument: Dask walks a task's arguments looking for futures, about 30 us a point
+            blob = pickle.dumps(pts, protocol=pickle.HIGHEST_PROTOCOL)
+            futures[client.submit(run_task, blob, record_dt, key=f"explore-{name}", pure=False)] = len(pts)
+        counts["tasks"] = len(futures)
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, initial=total - counts["todo"], unit="point", desc="explore", mininterval=0.5,
+                       smoothing=0.1)
         for fut in as_completed(futures):
-            batch_rows = fut.result()
+            data = fut.result()
             path = parts / f"part-{fut.key.removeprefix('explore-')}.parquet"
-            _write_atomic(path, lambda p: pq.write_table(_part_table(batch_rows), p))
-            rows.update({r["key"]: r for r in batch_rows})
+            _write_atomic(path, lambda p: p.write_bytes(data))
+            written.append(path)
             if bar is not None:
-                bar.update(len(batch_rows))
+                bar.update(futures[fut])
     finally:
         if bar is not None:
             bar.close()
-        client.cancel(futures)
-    return rows
+        client.cancel(list(futures))
+    return read_parts(parts, written)
 
 
-def _table(spec: Spec, cfgs, keys, rows: Mapping[str, dict]):
+def _table(spec: Spec, keys: Sequence[str], rows: Mapping[str, dict]):
     import pyarrow as pa
 
     out = [{**rows[k], "point": i, "config": spec.config} for i, k in enumerate(keys)]
