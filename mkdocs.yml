@@ -81,6 +81,7 @@ nav:
       - Viewing live in Foxglove: guides/foxglove.md
       - The robot: guides/robot.md
       - Reproducing the paper: guides/reproduction.md
+      - Studies on Dask: guides/studies.md
       - Performance: guides/performance.md
       - Fuzzing: guides/fuzzing.md
       - Tests: guides/tests.md

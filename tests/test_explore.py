@@ -291,7 +291,10 @@ def dask_cluster(tmp_path):
 def test_a_real_cluster_gives_the_local_clusters_table_and_loses_nothing_to_a_killed_worker(tmp_path, dask_cluster):
     address, workers = dask_cluster
     spec = spec_of(STUDY, tmp_path)
-    local = cli("explore", spec, "--out", "local", "--workers", "2", cwd=tmp_path)
+    # locally on one worker in tasks of its own size (6 points), on the cluster in tasks of 2
+    unbatched = spec_of(STUDY.replace("batch: 2\n", ""), tmp_path, "unbatched.yaml")
+    local = cli("explore", unbatched, "--out", "local", "--workers", "1", cwd=tmp_path)
+    assert "in 8 tasks" in local.stdout
     assert local.returncode == 0, local.stderr
     remote = cli("explore", spec, "--out", "remote", "--scheduler", address, cwd=tmp_path)
     assert remote.returncode == 0, remote.stderr
