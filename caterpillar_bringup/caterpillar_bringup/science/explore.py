@@ -19,8 +19,8 @@ log: true}`` or ``{choices: [...]}`` per parameter; crossed with the grid),
 
 Every point runs the reference integrator (reference.simulate); its row in the
 table holds every parameter of its config and the measures (``measure``):
-distance, speed, rear-to-front lag, gait class, time to converge and whether it
-converged. Points that can share a batch (same N, schedule and duration) run
+distance, speed, rear-to-front lag, gait class, whether a wave formed, time to
+converge and whether it converged. Points that can share a batch (same N, schedule and duration) run
 many per task through the compiled kernel, so the scheduler sees a few hundred
 tasks for a design of ten thousand points.
 
@@ -63,7 +63,7 @@ DESIGNS = ("random", "lhs")
 # sample lies before the last quarter (so the lags held for at least a quarter of the run)
 CONVERGED_RAD = 0.1
 # a travelling wave has formed when the pairs' lags average at least this much in magnitude (rad): below
-# it the segments contract nearly in unison (a wave longer than 60 bodies of 12 masses)
+# it the segments contract nearly in unison (a wavelength of more than 2 pi / 0.05 = 126 segments)
 WAVE_RAD_PER_PAIR = 0.05
 MEASURES = ("distance_cm", "speed_cm_s", "phase_lag_rad", "gait", "wave", "converge_time_s", "converged")
 # the files whose code computes a row: a change to any of them changes every key
