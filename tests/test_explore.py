@@ -5,6 +5,7 @@ a stopped study resumed, and a worker killed mid-study."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -242,6 +243,14 @@ def test_a_study_stopped_with_ctrl_c_resumes_computing_only_what_is_missing(tmp_
     assert pq.read_table(tmp_path / "cut" / "explore.parquet").equals(pq.read_table(tmp_path / "whole" / "explore.parquet"))
 
 
+def _address(sched_file: Path) -> str | None:
+    """The address in a scheduler file, once it is there and whole."""
+    try:
+        return json.loads(sched_file.read_text())["address"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
 @pytest.fixture
 def dask_cluster(tmp_path):
     """A real cluster: `dask scheduler` and two `dask worker` processes (one thread each), torn down
@@ -262,12 +271,8 @@ def dask_cluster(tmp_path):
     try:
         start("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
               str(sched_file), name="scheduler")
-        _wait(sched_file.exists, "scheduler file", procs[0], timeout=60)
-        import json
-
-        _wait(lambda: sched_file.stat().st_size > 0, "scheduler address", procs[0], timeout=60)
-        time.sleep(0.2)
-        address = json.loads(sched_file.read_text())["address"]
+        _wait(lambda: _address(sched_file) is not None, "the scheduler's address", procs[0], timeout=60)
+        address = _address(sched_file)
         workers = [start("worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
                          "--name", f"w{i}", name=f"worker{i}") for i in range(2)]
         from distributed import Client

@@ -221,16 +221,22 @@ def config_path(name_or_path: str) -> Path:
     raise ConfigError(f"unknown config {name_or_path!r}: use one of {', '.join(CONFIG_NAMES)} or a path to a YAML file")
 
 
-def read_parameters(path: Path) -> dict[str, Any]:
-    """The parameter mapping of a ROS 2 params file (or a flat YAML mapping)."""
+def read_yaml(path: Path, what: str, error: type[CaterpillarError] = ConfigError) -> Any:
+    """The YAML document in `path`; `error` saying "cannot read WHAT PATH: ..." or "WHAT PATH is
+    not valid YAML: ..." otherwise."""
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
+        raise error(f"cannot read {what} {path}: {exc.strerror}") from None
     try:
-        doc = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
+        raise error(f"{what} {path} is not valid YAML: {exc}") from None
+
+
+def read_parameters(path: Path) -> dict[str, Any]:
+    """The parameter mapping of a ROS 2 params file (or a flat YAML mapping)."""
+    doc = read_yaml(path, "config file")
     if not isinstance(doc, dict):
         raise ConfigError(f"config file {path} must hold a mapping of parameters")
     if len(doc) == 1:

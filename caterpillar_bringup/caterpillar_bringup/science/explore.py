@@ -37,6 +37,7 @@ Pure numerics and Dask: no ROS.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import itertools
 import json
@@ -50,7 +51,6 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from segment_controller.errors import CaterpillarError, ParameterError
 
@@ -58,6 +58,8 @@ from . import analysis, config
 
 SPEC_KEYS = ("config", "duration", "set", "grid", "random", "lhs", "seeds", "record_dt", "batch", "maps", "facet")
 DESIGNS = ("random", "lhs")
+# parameters a design may not vary: the spec's own keys give them
+_OWN_KEYS = {"duration": "the spec's 'duration' is every run's", "seed": "the seeds are the spec's 'seeds'"}
 # a run has converged when its pair lags, averaged over the oscillator period that ends at a sample,
 # stay within CONVERGED_RAD of their last-quarter values from that sample to the end, and that
 # sample lies before the last quarter (so the lags held for at least a quarter of the run)
@@ -148,11 +150,9 @@ def parse_spec(doc: Any, source: str = "<spec>") -> Spec:
     for name, values in grid.items():
         if not isinstance(values, list) or not values:
             raise _spec_error(source, f"grid.{name}", "must be a non-empty list of values")
-    for name in ("duration", "seed"):
+    for name, why in _OWN_KEYS.items():
         if name in grid or name in fixed:
-            where = "grid" if name in grid else "set"
-            raise _spec_error(source, f"{where}.{name}", f"{name} is set by the spec's own '{name}s' or 'duration' key"
-                              if name == "seed" else "the spec's duration is every run's")
+            raise _spec_error(source, f"{'grid' if name in grid else 'set'}.{name}", why)
     designs = [d for d in DESIGNS if d in doc]
     if len(designs) > 1:
         raise _spec_error(source, designs[1], f"give one of {' or '.join(DESIGNS)}, not both")
@@ -175,12 +175,11 @@ def parse_spec(doc: Any, source: str = "<spec>") -> Spec:
                 canon = config.canonical_name(str(name))
             except ParameterError as exc:
                 raise _spec_error(source, key, str(exc)) from None
-            if canon in grid or canon in fixed or canon in ("seed", "duration"):
-                raise _spec_error(source, key, "is also fixed or on the grid" if canon in grid or canon in fixed
-                                  else f"{canon} is set by the spec's own key")
+            if canon in grid or canon in fixed or canon in _OWN_KEYS:
+                raise _spec_error(source, key, _OWN_KEYS.get(canon, "is also fixed or on the grid"))
             ranges[canon] = _range(source, key, rng)
-    for name in set(grid) & set(fixed):
-        raise _spec_error(source, f"grid.{name}", "is also in set")
+    if both := sorted(set(grid) & set(fixed)):
+        raise _spec_error(source, f"grid.{both[0]}", "is also in set")
     if not grid and not design:
         raise _spec_error(source, "grid", "a spec needs a design: grid, random or lhs")
 
@@ -257,15 +256,7 @@ def _range(source: str, key: str, rng: Any) -> dict[str, Any]:
 def load_spec(path: str | os.PathLike) -> Spec:
     """The study spec in the YAML file `path`; SpecError naming the file and key on any fault."""
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise SpecError(f"cannot read study spec {p}: {exc.strerror}") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise SpecError(f"study spec {p} is not valid YAML: {exc}") from None
-    return parse_spec(doc, str(p))
+    return parse_spec(config.read_yaml(p, "study spec", SpecError), str(p))
 
 
 # --------------------------------------------------------------------------- the design
@@ -471,6 +462,7 @@ def auto_batch(points: int, workers: int) -> int:
     return max(1, min(MAX_BATCH, math.ceil(points / (8 * max(1, workers)))))
 
 
+@functools.cache
 def _schema():
     import pyarrow as pa
 
@@ -492,10 +484,18 @@ def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
     os.replace(tmp, path)
 
 
+@functools.cache
+def _part_schema():
+    """A part's columns: the table's, but the point's index and the spec's config name."""
+    import pyarrow as pa
+
+    return pa.schema([f for f in _schema() if f.name not in ("point", "config")])
+
+
 def _part_table(rows: list[dict[str, Any]]):
     import pyarrow as pa
 
-    part = pa.schema([f for f in _schema() if f.name not in ("point", "config")])
+    part = _part_schema()
     return pa.Table.from_pylist([{k: r.get(k) for k in part.names} for r in rows], schema=part)
 
 
