@@ -83,6 +83,7 @@ nav:
       - Reproducing the paper: guides/reproduction.md
       - Studies on Dask: guides/studies.md
       - Learning a feedback law: guides/learning.md
+      - A body with weight (MuJoCo): guides/mujoco.md
       - Performance: guides/performance.md
       - Fuzzing: guides/fuzzing.md
       - Tests: guides/tests.md

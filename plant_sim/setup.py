@@ -11,7 +11,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),
     ],
-    install_requires=["setuptools", "numpy", "pyserial", "pyyaml"],
+    install_requires=["setuptools", "numpy", "pyserial", "pyyaml", "mujoco"],
     zip_safe=True,
     maintainer="Caterpillar team",
     maintainer_email="caterpillar@example.com",

@@ -20,7 +20,7 @@ ROSDEP_KEY = {
     "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm", "cryptography": "python3-cryptography",
     "mcap": "python3-mcap-pip", "foxglove": "python3-foxglove-sdk-pip", "imageio_ffmpeg": "python3-imageio-ffmpeg-pip",
     "dask": "python3-dask", "distributed": "python3-distributed", "pyarrow": "python3-pyarrow-pip",
-    "cma": "python3-cma-pip",
+    "cma": "python3-cma-pip", "mujoco": "python3-mujoco-pip",
 }
 ROS_PACKAGES = {"rclpy", "caterpillar_msgs", "std_msgs", "diagnostic_msgs", "visualization_msgs", "geometry_msgs",
                 "rosgraph_msgs", "rcl_interfaces", "builtin_interfaces", *PACKAGES}

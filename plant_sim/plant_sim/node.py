@@ -56,6 +56,7 @@ from segment_controller.period import PeriodClock  # real time: the periods a la
 
 from .backend import BodyReading
 from .errors import CaterpillarError, ParameterError
+from .mujoco_body import BodyUnstable  # the engine itself is imported only by a MuJoCo body
 from .serial_backend import HardwareError, LinkLost  # pyserial itself is imported only by a serial backend
 from .settings import PARAMETERS, PlantSettings, make_backend
 
@@ -405,12 +406,19 @@ class PlantNode(Node):
                 self.complete = True
                 return
             self.backend.write(L)
-            self.backend.update(self.dt)
+            self._update(self.dt)
             self.tick = n + 1
             self.buffer.advance(self.tick)
             self._publish_shear(self.backend.read(), n + 1, (n + 1) * self.dt)
             # tick n's state after tick n+1's shears: the segments start on those while this is sent
             self._publish_state(reading, n, n * self.dt, theta)
+
+    def _update(self, dt: float) -> None:
+        """backend.update; a simulated body the physics engine lost ends the run (PlantFailure)."""
+        try:
+            self.backend.update(dt)
+        except BodyUnstable as exc:
+            raise PlantFailure(f"{self.get_fully_qualified_name()}: tick {self.tick}: {exc}", EXIT_HARDWARE) from None
 
     # ------------------------------------------------------------------ realtime
     def _realtime_tick(self) -> None:
@@ -437,7 +445,7 @@ class PlantNode(Node):
                 self.started = True
             else:
                 self.backend.write(L)
-                self.backend.update(steps * self.dt)
+                self._update(steps * self.dt)
             reading = self.backend.read()
         except LinkLost as exc:  # reconnecting: nothing sensed, nothing published this tick
             reading = None

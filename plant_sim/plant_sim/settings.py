@@ -6,11 +6,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from . import chain
+from . import body, chain
 from .errors import ParameterError
 
 CLOCK_MODES = ("lockstep", "realtime")
-BACKENDS = ("sim", "serial")
+BACKENDS = ("sim", "mujoco", "serial")
 
 # name, default; the comments say what a name is when the name does not
 PARAMETERS: tuple[tuple[str, Any], ...] = (
@@ -27,7 +27,11 @@ PARAMETERS: tuple[tuple[str, Any], ...] = (
     ("expect_state_subscribers", 0),
     ("expect_observers", 0),  # e.g. a recorder: must hear every topic from tick 0
     ("expect_monitors", 0),  # monitors that say "ready" on /diagnostics (the launcher's)
-    ("backend", "sim"),  # "sim" (the chain) or "serial" (the robot's board)
+    ("backend", "sim"),  # "sim" (the chain), "mujoco" (the body with weight) or "serial" (the robot's board)
+    # the MuJoCo body (plant_sim.body)
+    ("held_to_line", False), ("motor_mass", 0.0), ("module_radius", 0.1), ("bending_stiffness", 10.0),
+    ("bending_damping", 0.1), ("arch", 0.0), ("belly_grip", 0.0), ("gravity", body.GRAVITY), ("slope", 0.0),
+    ("step_height", 0.0), ("step_at", 10.0),
     ("port", ""),
     ("calibration", ""),  # YAML file (caterpillar calibrate); empty: defaults
     ("reconnect_timeout", 0.0),  # serial: s to wait for a lost board (0: fail at once)
@@ -43,6 +47,7 @@ class PlantSettings:
     the graph must hold before the run starts."""
 
     chain: chain.ChainParams
+    body: body.BodyParams | None  # the MuJoCo body's (backend mujoco), else None
     backend: str
     shear_source: str
     port: str
@@ -89,11 +94,16 @@ class PlantSettings:
             raise ParameterError("backend", backend, f"choose one of {', '.join(BACKENDS)}")
         if mode not in CLOCK_MODES:
             raise ParameterError("clock_mode", mode, f"choose one of {', '.join(CLOCK_MODES)}")
+        bodyp = None
+        if backend == "mujoco":
+            bodyp = body.BodyParams(alpha=tuple(alpha), m=params.m, k=params.k, c=params.c, L_bar=float(get("L_bar")),
+                                    dt=params.dt, integrator=params.integrator, held_to_line=get("held_to_line"),
+                                    **{name: float(get(name)) for name in body.FLOAT_PARAMETERS})
         if backend == "serial" and mode != "realtime":
             raise ParameterError("clock_mode", mode, "the serial backend runs in real time only")
         ns = namespace.rstrip("/")
         timeout = float(get("input_timeout"))
-        return cls(chain=params, backend=backend, shear_source=get("shear_source"), port=get("port"),
+        return cls(chain=params, body=bodyp, backend=backend, shear_source=get("shear_source"), port=get("port"),
                    calibration=get("calibration"), reconnect_timeout=float(get("reconnect_timeout")),
                    link_timeout=_positive_parameter(get, "link_timeout"),
                    run_id=str(get("run_id")), control_dt=float(get("control_dt")), mode=mode,
@@ -115,11 +125,16 @@ def _positive_parameter(get: Callable[[str], Any], name: str) -> float:
 
 
 def make_backend(s: PlantSettings):
-    """The body the settings name: the simulated chain, or the robot's board on a serial port."""
+    """The body the settings name: the simulated chain, the body with weight in MuJoCo, or the robot's
+    board on a serial port."""
     from .backend import SimulatedChain
 
     if s.backend == "sim":
         return SimulatedChain(s.chain, s.shear_source)
+    if s.backend == "mujoco":
+        from .mujoco_body import MujocoBody
+
+        return MujocoBody(s.body, s.shear_source)
     from .serial_backend import Calibration, SerialBackend
 
     cal = Calibration.load(s.calibration, s.n - 1) if s.calibration else None

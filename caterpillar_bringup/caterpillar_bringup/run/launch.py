@@ -36,7 +36,7 @@ from segment_controller.runtime import DEFAULT_EXECUTOR
 from segment_controller.wire import decode_body_state_head  # pure Python, no rclpy
 
 from ..science import analysis, reference
-from ..science.config import ModelConfig
+from ..science.config import BODY_PARAMETERS, ModelConfig
 from . import registry
 from .errors import DiscoveryFailed, InputMissing, LaunchError, NodeFailed, PlantLost, RunFailed
 from .options import MAX_DOMAIN, RunOptions
@@ -112,6 +112,9 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "expect_monitors": expect_state_subscribers,
             "run_id": run_id,
         }}}
+    if cfg.plant == "mujoco":
+        out[f"{NAMESPACE}/plant"]["ros__parameters"].update(
+            backend="mujoco", **{name: getattr(cfg, name) for name in BODY_PARAMETERS})
     for k in range(cfg.n_oscillators):
         out[f"{NAMESPACE}/{segment_name(k)}"] = {"ros__parameters": {
             "segment": k, "n_segments": cfg.n_oscillators,
@@ -468,6 +471,8 @@ def describe(cfg: ModelConfig, options: RunOptions | None = None, *, record: boo
     if record:
         plant["expect_observers"] = 1
     if hardware is not None:
+        if cfg.plant != "chain":
+            raise LaunchError(f"--hardware drives the robot itself, not a simulated body: drop plant = {cfg.plant}")
         if cfg.masses != 5:
             raise LaunchError(f"--hardware drives the 4-segment robot: use a robot config (masses = 5), "
                               f"not masses = {cfg.masses}")

@@ -82,6 +82,9 @@ class RunOptions:
                                 type=int, metavar="N", check=_at_least_one)
     duration: float | None = option(None, "simulated seconds", group=MODEL, type=float, check=_positive)
     seed: int | None = option(None, "seed of the initial phases", group=MODEL, type=int)
+    plant: str | None = option(None, "the simulated body: chain (eq. 2.1-2.5; the default) or mujoco (the body with "
+                               "weight in the sagittal plane, docs/guides/mujoco.md); = --set plant=...", group=MODEL,
+                               choices=_config.PLANTS)
     set: dict[str, Any] = option({}, "override a model parameter, e.g. --set p=1 --set sigma=0 (repeatable)",
                                  group=MODEL, action="append", metavar="NAME=VALUE")
     realtime: bool = option(False, "wall-clock timers instead of lockstep", action="store_true")
@@ -150,9 +153,9 @@ class RunOptions:
         return self
 
     def model_overrides(self) -> dict[str, Any]:
-        """The model parameters these options change: --set, then --masses, --duration, --seed."""
+        """The model parameters these options change: --set, then --masses, --duration, --seed, --plant."""
         out = dict(self.set)
-        for name in ("masses", "duration", "seed"):
+        for name in ("masses", "duration", "seed", "plant"):
             if getattr(self, name) is not None:
                 out[name] = getattr(self, name)
         return out

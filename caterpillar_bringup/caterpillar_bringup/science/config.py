@@ -18,6 +18,7 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
+from plant_sim.body import FLOAT_PARAMETERS, GRAVITY, BodyParams
 from plant_sim.chain import SHEAR_SOURCES, ChainParams
 from plant_sim.layouts import LAYOUTS, alpha_for
 from segment_controller import laws
@@ -27,6 +28,9 @@ from segment_controller.oscillator import OscillatorParams
 
 CONFIG_NAMES = ("model_i", "model_ii", "model_iii", "robot_crawling", "robot_inching")
 INITIAL_PHASES = ("random", "zero")
+PLANTS = ("chain", "mujoco")  # the chain of eq. 2.1-2.5, or the body with weight in MuJoCo (plant_sim.body)
+# the MuJoCo body's own parameters, beside the chain's (plant_sim.body.BodyParams)
+BODY_PARAMETERS = ("held_to_line", *FLOAT_PARAMETERS)
 FEEDBACK_READINGS = ("printed", "rescaled")
 # The "rescaled" reading multiplies sigma by this: the smallest whole scale at
 # which all three phase-shift claims of section 2.5 hold within 20 % with a
@@ -67,6 +71,20 @@ class ModelConfig:
     shear_source: str = "rear"  # which mass feeds segment k: rear (eq. 2.7), front, mean
     # a learned law (a file of segment_controller.laws) in place of eq. 2.7's feedback; "" = the paper's law
     feedback_law: str = ""
+    # the simulated body: "chain" (eq. 2.1-2.5) or "mujoco" (plant_sim.body: the chain with weight, in the
+    # sagittal plane); the rest of this block is the MuJoCo body's only
+    plant: str = "chain"
+    held_to_line: bool = False  # the MuJoCo body with forward joints only and no weight on its legs (validation)
+    motor_mass: float = 0.0  # g added to every module (the robot's motor modules)
+    module_radius: float = 0.1  # cm
+    bending_stiffness: float = 10.0  # g cm^2 s^-2 per rad of turn at a module
+    bending_damping: float = 0.1  # g cm^2 s^-1 per rad/s
+    arch: float = 0.0  # rad of rest turn per unit of contraction: 0 = the body cannot lift itself
+    belly_grip: float = 0.0  # alpha of a module without legs while it touches the ground
+    gravity: float = GRAVITY  # cm s^-2
+    slope: float = 0.0  # degrees, positive uphill
+    step_height: float = 0.0  # cm: the ground rises by this much from x = step_at on
+    step_at: float = 10.0  # cm
     # schedule
     dt: float = 1e-3  # physics step (s)
     control_dt: float = 1e-2  # control tick (s): phases exchanged, shear read
@@ -90,6 +108,8 @@ class ModelConfig:
             raise ParameterError("feedback", self.feedback, f"choose one of {', '.join(FEEDBACK_READINGS)}")
         if self.shear_source not in SHEAR_SOURCES:
             raise ParameterError("shear_source", self.shear_source, f"choose one of {', '.join(SHEAR_SOURCES)}")
+        if self.plant not in PLANTS:
+            raise ParameterError("plant", self.plant, f"choose one of {', '.join(PLANTS)}")
         if self.initial_phase not in INITIAL_PHASES:
             raise ParameterError("initial_phase", self.initial_phase, f"choose one of {', '.join(INITIAL_PHASES)}")
         if self.alpha is not None:
@@ -101,6 +121,7 @@ class ModelConfig:
                 )
         # Build the cores once: they validate their own parameters.
         self.chain_params()
+        self.body_params()
         self.oscillator_params()
         if self.feedback_law:
             self.law()
@@ -131,6 +152,11 @@ class ModelConfig:
         """The parameters of the body's chain of masses and springs (plant_sim)."""
         return ChainParams(alpha=self.alphas(), m=self.m, k=self.k, c=self.c, dt=self.dt,
                            integrator=self.integrator, max_length=2.0 * self.L_bar)
+
+    def body_params(self) -> BodyParams:
+        """The parameters of the body with weight (plant_sim.body): the chain's, and what MuJoCo adds."""
+        return BodyParams(alpha=self.alphas(), m=self.m, k=self.k, c=self.c, L_bar=self.L_bar, dt=self.dt,
+                          integrator=self.integrator, **{name: getattr(self, name) for name in BODY_PARAMETERS})
 
     def effective_sigma(self) -> float:
         """The feedback gain of the chosen reading: sigma, times feedback_scale when rescaled."""
@@ -202,6 +228,10 @@ def _coerce(name: str, value: Any) -> Any:
         return value
     if ftype in ("float", float):
         return _coerce_float(name, value)
+    if ftype in ("bool", bool):
+        if not isinstance(value, bool):
+            raise ParameterError(name, value, "must be true or false")
+        return value
     if ftype in ("str", str):
         if not isinstance(value, str):
             raise ParameterError(name, value, "must be a string")

@@ -439,7 +439,8 @@ def run_task(points: bytes, record_dt: float) -> bytes:
 
 # --------------------------------------------------------------------------- the table
 
-_BATCH_KEYS = ("masses", "dt", "control_dt", "integrator", "waveform", "shear_source", "duration", "feedback_law")
+_BATCH_KEYS = ("masses", "dt", "control_dt", "integrator", "waveform", "shear_source", "duration", "feedback_law",
+               "plant")
 
 
 def batches(todo: Iterable[tuple[str, config.ModelConfig | dict[str, Any]]],
@@ -469,7 +470,7 @@ def auto_batch(points: int, workers: int) -> int:
 def _schema():
     import pyarrow as pa
 
-    types = {"int": pa.int64(), "float": pa.float64(), "str": pa.string()}
+    types = {"int": pa.int64(), "float": pa.float64(), "str": pa.string(), "bool": pa.bool_()}
     fields = [pa.field("point", pa.int64()), pa.field("key", pa.string()), pa.field("config", pa.string())]
     for name, f in config.FIELDS.items():
         if name == "name":

@@ -35,7 +35,7 @@ from segment_controller.laws import FeedbackLaw
 
 from .config import ModelConfig
 
-_SAME = ("masses", "dt", "control_dt", "integrator", "waveform", "shear_source")
+_SAME = ("masses", "dt", "control_dt", "integrator", "waveform", "shear_source", "plant")
 
 
 @dataclass
@@ -53,13 +53,18 @@ class Trajectory:
     # the integral over the run of sum_k T_k^2 (T_k = k (L_k - l_k), the RTS tensions), (R,); runs with a
     # learned law (simulate_laws) only
     tension_sq: np.ndarray | None = None
+    # the MuJoCo body's (simulate_body) only: every module's height above the ground (cm) and pitch (rad),
+    # (R, T, N) as x
+    z: np.ndarray | None = None
+    pitch: np.ndarray | None = None
 
     def run(self, r: int) -> "Trajectory":
         """The r-th run alone (still with a run axis of length 1)."""
         s = slice(r, r + 1)
+        pick = lambda a: None if a is None else a[s]  # noqa: E731
         return Trajectory([self.configs[r]], self.t, self.x[s], self.theta[s], self.alpha[s],
-                          self.final_x[s], self.final_v[s], self.final_theta[s],
-                          None if self.tension_sq is None else self.tension_sq[s])
+                          self.final_x[s], self.final_v[s], self.final_theta[s], pick(self.tension_sq),
+                          pick(self.z), pick(self.pitch))
 
 
 def initial_phases(cfg: ModelConfig) -> np.ndarray:
@@ -88,6 +93,8 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
     )
 
     cfgs, duration = _batch(configs, duration)
+    if cfgs[0].plant == "mujoco":
+        return simulate_body(cfgs, duration, record_dt, progress)
     if any(c.feedback_law for c in cfgs):
         if not all(c.feedback_law for c in cfgs):
             raise ValueError("a batch must share feedback_law: all runs a learned law, or none")
@@ -136,6 +143,61 @@ def simulate(configs: ModelConfig | Sequence[ModelConfig], duration: float | Non
     t = np.arange(n_samples) * every * c0.control_dt
     return Trajectory(cfgs, t, xs, ths, alpha, np.ascontiguousarray(x.T), np.ascontiguousarray(v.T),
                       np.ascontiguousarray(th.T))
+
+
+def simulate_body(configs: ModelConfig | Sequence[ModelConfig], duration: float | None = None,
+                  record_dt: float = 0.1, progress: bool = False) -> Trajectory:
+    """`simulate` on the body with weight in MuJoCo (plant_sim.mujoco_body), one run after the other.
+
+    The schedule is the node graph's, in the graph's own arithmetic: at tick n the body is read,
+    every oscillator steps as its segment node does (segment_controller.oscillator.step1, with
+    the config's feedback law if it names one) from the tick-n phases and shears, and the body
+    is given L(theta(n)) (oscillator.resting_length1, what a segment publishes) for one tick.
+    So a lockstep graph on this body equals this to the last bit that MuJoCo repeats.
+    """
+    from plant_sim.mujoco_body import MujocoBody
+
+    cfgs, duration = _batch(configs, duration)
+    c0 = cfgs[0]
+    n_ticks = round(duration / c0.control_dt)
+    every = max(1, round(record_dt / c0.control_dt))
+    n_samples = n_ticks // every + 1
+    R, N, K = len(cfgs), c0.masses, c0.n_oscillators
+    xs, zs, pitches = (np.empty((R, n_samples, N)) for _ in range(3))
+    ths = np.empty((R, n_samples, K))
+    final_x, final_v, final_theta = np.empty((R, N)), np.empty((R, N)), np.empty((R, K))
+    bar = _progress(n_ticks * R, c0.control_dt, progress)
+    for r, cfg in enumerate(cfgs):
+        p = cfg.oscillator_params()
+        law = cfg.law()
+        coeffs = [None if law is None else law.segment(k) for k in range(K)]
+        theta = [float(v) for v in initial_phases(cfg)]
+        body = MujocoBody(cfg.body_params(), cfg.shear_source)
+        body.start(np.array([osc.resting_length1(th, p) for th in theta]))
+
+        def sample(j: int) -> None:
+            reading = body.read()
+            xs[r, j], zs[r, j], pitches[r, j], ths[r, j] = reading.position, body.height(), body.pitch(), theta
+
+        sample(0)
+        for n in range(n_ticks):
+            shear = body.read().segment_shear
+            L = np.array([osc.resting_length1(th, p) for th in theta])
+            theta = [osc.step1(theta[k], theta[k - 1] if k > 0 else None, theta[k + 1] if k < K - 1 else None,
+                               float(shear[k]), cfg.control_dt, p, coeffs[k]) for k in range(K)]
+            body.write(L)
+            body.update(cfg.control_dt)
+            if (n + 1) % every == 0:
+                sample((n + 1) // every)
+            if bar is not None and (n + 1) % 100 == 0:
+                bar.update(100)
+        reading = body.read()
+        final_x[r], final_v[r], final_theta[r] = reading.position, reading.velocity, theta
+    if bar is not None:
+        bar.close()
+    alpha = np.array([c.alphas() for c in cfgs])
+    t = np.arange(n_samples) * every * c0.control_dt
+    return Trajectory(cfgs, t, xs, ths, alpha, final_x, final_v, final_theta, z=zs, pitch=pitches)
 
 
 def _batch(configs: ModelConfig | Sequence[ModelConfig], duration: float | None) -> tuple[list[ModelConfig], float]:
