@@ -7,7 +7,8 @@ from segment_controller.errors import ParameterError
 
 
 def test_named_configs_carry_table_1_defaults():
-    for name in config.CONFIG_NAMES:
+    assert set(config.PAPER_CONFIGS) | set(config.BODY_CONFIGS) == set(config.CONFIG_NAMES)
+    for name in config.PAPER_CONFIGS:
         cfg = config.load(name)
         assert cfg.name == name
         assert (cfg.m, cfg.k, cfg.c, cfg.L_bar, cfg.A) == (0.3, 100.0, 1.0, 0.5, 0.3)

@@ -94,7 +94,7 @@ def test_a_body_at_rest_carries_its_weight_on_its_legs(motor_mass):
     np.testing.assert_allclose(body.read().velocity, 0.0, atol=1e-6)
 
 
-def test_thebending_forces_are_the_gradient_of_the_rods_energy():
+def test_the_bending_forces_are_the_gradient_of_the_rods_energy():
     """Against a numerical derivative of E = B/2 sum (beta_j - beta0_j)^2, written out here."""
     p = BodyParams(alpha=(10.0,) * 5, bending_stiffness=7.0, bending_damping=0.0, arch=1.5)
     body = MujocoBody(p)

@@ -13,12 +13,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="short runs (well under a minute)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per configuration (default 3, quick 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--study", choices=("paper", "body", "all"), default="paper",
+                   help="paper: figures 4, 5, 7, 9 and the claims (default); body: the open question on the "
+                        "body with weight (MuJoCo): speed against the motors' mass, slopes and steps; all: both")
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run `caterpillar reproduce`: the paper's experiments, their figures and the claims table
-    into --out; return 0."""
-    from ..science import reproduce
+    """Run `caterpillar reproduce`: the paper's experiments, their figures and the claims table, and/or
+    the body-with-weight study (--study), into --out; return 0."""
+    from ..science import body_study, reproduce
 
-    reproduce.main(out=args.out, quick=args.quick, seeds=args.seeds, progress=not args.no_progress)
+    if args.study in ("paper", "all"):
+        reproduce.main(out=args.out, quick=args.quick, seeds=args.seeds, progress=not args.no_progress)
+    if args.study in ("body", "all"):
+        body_study.main(out=args.out, quick=args.quick, seeds=args.seeds, progress=not args.no_progress)
     return 0

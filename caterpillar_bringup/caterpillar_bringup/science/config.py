@@ -26,7 +26,11 @@ from segment_controller.errors import CaterpillarError, ParameterError
 from segment_controller.laws import FeedbackLaw, LawError
 from segment_controller.oscillator import OscillatorParams
 
-CONFIG_NAMES = ("model_i", "model_ii", "model_iii", "robot_crawling", "robot_inching")
+# the paper's: table 1 with the layouts of fig. 3 and the robot of section 3
+PAPER_CONFIGS = ("model_i", "model_ii", "model_iii", "robot_crawling", "robot_inching")
+# the robot as a body with weight in MuJoCo (docs/guides/mujoco.md)
+BODY_CONFIGS = ("robot_body_crawling", "robot_body_inching")
+CONFIG_NAMES = PAPER_CONFIGS + BODY_CONFIGS
 INITIAL_PHASES = ("random", "zero")
 PLANTS = ("chain", "mujoco")  # the chain of eq. 2.1-2.5, or the body with weight in MuJoCo (plant_sim.body)
 # the MuJoCo body's own parameters, beside the chain's (plant_sim.body.BodyParams)
