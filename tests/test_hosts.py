@@ -297,11 +297,12 @@ def test_a_host_cut_off_and_restored(realtime, ros_domain, tmp_path, leaves_noth
         rt = s["realtime"]
         assert rt["ticks"] >= round(duration / cfg.control_dt), rt
         assert rt["stale_input_ticks"] >= 200, rt
-        # it still went forward, if it kept up outside the cut. How far varies with the load: the
-        # reference, without a cut, crawls 1.35 cm in these 15 s; runs here with the cut went
-        # 0.05-0.7 cm, since the cut's 3 s of stale phases fall in the wave's first forming
+        # after the cut it goes forward, if it kept up outside the cut: over the run's second half
+        # (7.5-15 s; the cut ends about 5 s in). Not the distance from the start: the cut's 3 s of
+        # stale phases fall in the wave's first forming, and runs here went -0.06 to 0.7 cm in all
+        # (the reference, without a cut, 1.35 cm) as the cut fell early or late in that forming
         if _kept_up(rt, fault_ticks=300):
-            assert s["distance_cm"] > 0.0, s
+            assert s["speed_cm_s"] > 0.0, s
     else:  # it paused and resumed where it was
         ref = reference.simulate(cfg)
         np.testing.assert_allclose(s["final_positions"], ref.final_x[0], rtol=0, atol=1e-9)
