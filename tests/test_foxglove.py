@@ -95,6 +95,25 @@ def test_scene_draws_every_mass_spring_and_leg_at_the_body_state():
     assert {t["child_frame_id"]: t["translation"]["x"] for t in tf} == pytest.approx({"body": 0.0, "caterpillar": 0.0075})
 
 
+def test_scene_lifts_each_mass_and_its_leg_by_the_body_states_height():
+    # the body with weight: BodyState.height (cm, each module's lowest point above the ground) raises the
+    # mass, its leg and its springs by that much (in m); on the line (no heights) nothing moves
+    from caterpillar_bringup.live import scene
+
+    x, alpha, grip, phase = np.array([0.0, 0.5, 1.0]), np.array([10.0, 10.0, 10.0]), np.zeros(3, bool), np.zeros(2)
+    flat = scene.scene_update(0, x, alpha, grip, phase)["entities"][0]
+    lifted = scene.scene_update(0, x, alpha, grip, phase, [0.0, 0.3, 0.0])["entities"][0]
+    dz = [b["pose"]["position"]["z"] - a["pose"]["position"]["z"] for a, b in zip(flat["spheres"], lifted["spheres"])]
+    assert dz == pytest.approx([0.0, 0.003, 0.0])
+    legs = [c for c in lifted["cubes"] if c["size"]["z"] == pytest.approx(scene.LEG_H)]
+    assert [c["pose"]["position"]["z"] for c in legs] == pytest.approx([scene.LEG_H / 2, 0.003 + scene.LEG_H / 2,
+                                                                         scene.LEG_H / 2])
+    springs = lifted["lines"][0]["points"]
+    assert [p["z"] for p in springs] == pytest.approx([s["pose"]["position"]["z"] for s in lifted["spheres"]][i]
+                                                      for i in (0, 1, 1, 2))
+    assert scene.scene_update(0, x, alpha, grip, phase, [])["entities"][0]["spheres"] == flat["spheres"]
+
+
 def test_bad_bridge_options_are_one_line_errors(tmp_path, ros_domain):
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))

@@ -17,6 +17,7 @@ import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -240,6 +241,48 @@ def test_the_lockstep_graph_on_the_mujoco_body_equals_the_centralized_run(model,
     np.testing.assert_allclose(graph["final_phases"], ref.final_theta[0], rtol=0, atol=1e-9)
     chain_ref = reference.simulate(config.load(model, {k: v for k, v in overrides.items() if k != "plant"}))
     assert np.max(np.abs(ref.final_x[0] - chain_ref.final_x[0])) > 1e-6  # it ran on the MuJoCo body
+
+
+@pytest.mark.ros
+def test_a_recording_holds_the_body_in_its_plane_and_the_tools_draw_it(ros_domain, tmp_path):
+    """A lockstep graph on a light arched body that lifts: every recorded BodyState carries each module's
+    height (its lowest point above the ground) and pitch, equal to the centralized run's at the same tick;
+    the markers sit at those heights, and `animate` reads them. A recording made before BodyState had
+    them (bags/reference_model_ii.mcap) still reads, with both empty."""
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from caterpillar_bringup.bag import reader
+    from caterpillar_bringup.science import animate, recording
+
+    bag = tmp_path / "run.mcap"
+    sets = {"motor_mass": 0.0, "duration": 3.0, "seed": 1}
+    out = subprocess.run([EXE, "launch", "--config", "robot_body_crawling", "--duration", "3", "--seed", "1",
+                          "--set", "motor_mass=0", "--record", str(bag), "--domain", str(ros_domain),
+                          "--log-dir", str(tmp_path), "--json"], capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr
+    cfg = config.load("robot_body_crawling", sets)
+    ref = reference.simulate_body(cfg, record_dt=cfg.control_dt)
+    states = recording.body_states(bag)
+    assert len(states) == len(ref.t)
+    for s in states:
+        np.testing.assert_allclose(s.height, ref.z[0][s.tick] - cfg.module_radius, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(s.pitch, ref.pitch[0][s.tick], rtol=0, atol=1e-9)
+    assert max(max(s.height) for s in states) > 0.01  # it lifted: the check above saw heights, not zeros
+    by_tick = {s.tick: s for s in states}
+    markers = [deserialize_message(m.data, MarkerArray) for _, _, m in reader.messages(bag, ["/caterpillar/body/markers"])]
+    assert markers
+    for ma in markers:
+        tick = round((ma.markers[0].header.stamp.sec + 1e-9 * ma.markers[0].header.stamp.nanosec) / cfg.control_dt)
+        assert [p.z for p in ma.markers[0].points] == pytest.approx([h / 100 for h in by_tick[tick].height], abs=1e-12)
+    series = animate.from_bag(bag)
+    np.testing.assert_allclose(series.z, [s.height for s in states], rtol=0, atol=0)
+    assert animate.animate([series], tmp_path / "body.gif", fps=4, speed=2.0, end=2.0) >= 2
+
+    old = Path(__file__).resolve().parents[1] / "bags" / "reference_model_ii.mcap"
+    olds = recording.body_states(old)
+    assert olds and all(len(s.height) == len(s.pitch) == 0 for s in olds) and len(olds[0].position) == 12
+    assert animate.from_bag(old).z is None
 
 
 @pytest.mark.ros

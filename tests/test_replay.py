@@ -146,9 +146,14 @@ def _log_times(path: Path, topic: str) -> dict[int, float]:
 
     from caterpillar_msgs.msg import BodyState
 
+    from segment_controller import wire
+
+    def state(sch, data):  # a recording made before BodyState had height and pitch ends at run_id
+        return deserialize_message(data if wire.schema_has_body_tail(sch.data) else wire.upgrade_body_state(data),
+                                   BodyState)
+
     with open(path, "rb") as f:
-        return {deserialize_message(m.data, BodyState).tick: m.log_time / 1e9
-                for _, _, m in make_reader(f).iter_messages(topics=[topic])}
+        return {state(sch, m.data).tick: m.log_time / 1e9 for sch, _, m in make_reader(f).iter_messages(topics=[topic])}
 
 
 def test_live_tools_on_a_looping_replay(ros_domain, tmp_path):

@@ -125,18 +125,20 @@ def test_a_body_states_head_is_read_past_its_arrays(n):
         arrays = {f: [real(rng) for _ in range(rng.choice([0, n, n - 1]))]
                   for f in ("position", "velocity", "alpha", "friction_coefficient", "friction_force", "length",
                             "resting_length", "phase")}
-        msg = BodyState(tick=v["tick"], run_id=v["run_id"], **arrays)
+        tail = {f: [real(rng) for _ in range(rng.choice([0, n]))] for f in wire.BODY_STATE_TAIL}
+        msg = BodyState(tick=v["tick"], run_id=v["run_id"], **arrays, **tail)
         msg.header.frame_id = v["frame_id"]
         raw = serialize_message(msg)
-        assert wire.decode_body_state_head(raw) == (v["tick"], len(arrays["position"]), len(arrays["phase"]),
-                                                   v["run_id"])
-        for cut in range(0, len(raw), 5):  # a cut is a sample iff rclpy reads it too (it pads the end)
-            try:
-                deserialize_message(raw[:cut], BodyState)
-                whole = True
-            except Exception:
-                whole = False
-            assert (wire.decode_body_state_head(raw[:cut]) is not None) == whole, cut
+        head = (v["tick"], len(arrays["position"]), len(arrays["phase"]), v["run_id"])
+        assert wire.decode_body_state_head(raw) == head
+        # the head ends at the run id: whatever follows it (height, pitch) it needs not; a cut before the
+        # run id's last byte is never a head, and no cut gives a wrong one
+        after_run_id = 1 + 3 + sum(4 + 7 + 8 * len(a) for a in tail.values())  # its NUL, padding, the tail
+        for cut in range(0, len(raw)):
+            got = wire.decode_body_state_head(raw[:cut])
+            assert got is None or got == head, cut
+            if cut < len(raw) - after_run_id - len(v["run_id"].encode()):
+                assert got is None, cut
 
 
 @pytest.mark.parametrize("n", [1, 2, 5, 12, 49])
@@ -151,15 +153,42 @@ def test_a_body_state_packed_by_the_plant_is_what_rclpy_reads(n):
     for _ in range(50):
         v = values(rng)
         arrays = [np.array([real(rng) for _ in range(rng.choice([0, n, n - 1]))]) for _ in wire.BODY_STATE_ARRAYS]
+        tail = [np.array([real(rng) for _ in range(rng.choice([0, n]))]) for _ in wire.BODY_STATE_TAIL]
         sec, nanosec = rng.randrange(2**31), rng.randrange(10**9)
-        raw = wire.BodyStateEncoder(v["frame_id"], v["run_id"]).encode(sec, nanosec, v["tick"], arrays)
+        raw = wire.BodyStateEncoder(v["frame_id"], v["run_id"]).encode(sec, nanosec, v["tick"], arrays, tail)
         msg = BodyState(tick=v["tick"], run_id=v["run_id"],
-                        **{f: a.tolist() for f, a in zip(wire.BODY_STATE_ARRAYS, arrays)})
+                        **{f: a.tolist() for f, a in zip(wire.BODY_STATE_ARRAYS, arrays)},
+                        **{f: a.tolist() for f, a in zip(wire.BODY_STATE_TAIL, tail)})
         msg.header.frame_id = v["frame_id"]
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         assert deserialize_message(raw, BodyState) == msg
         assert wire.decode_body_state_head(raw) == (v["tick"], len(arrays[0]), len(arrays[7]), v["run_id"])
-    assert tuple(BodyState.get_fields_and_field_types())[2:10] == wire.BODY_STATE_ARRAYS  # the order in the .msg
+    fields = tuple(BodyState.get_fields_and_field_types())  # the order in the .msg
+    assert fields[2:10] == wire.BODY_STATE_ARRAYS and fields[10] == "run_id" and fields[11:] == wire.BODY_STATE_TAIL
+
+
+def test_a_body_state_recorded_before_height_and_pitch_reads_with_both_empty():
+    """The bytes of a BodyState as it was before `height` and `pitch` (the fields up to run_id),
+    written here field by field from the CDR rules, read as today's message with both empty."""
+    import struct
+
+    from caterpillar_msgs.msg import BodyState
+
+    position = [0.25, 0.75, 1.5]
+    body = bytearray(struct.pack("<iI", 7, 500))  # header.stamp
+    body += struct.pack("<I", 5) + b"body\0"  # header.frame_id
+    body += b"\0" * (-len(body) % 8) + struct.pack("<Q", 42)  # tick, aligned to 8
+    for f in wire.BODY_STATE_ARRAYS:
+        a = position if f == "position" else []
+        body += b"\0" * (-len(body) % 4) + struct.pack("<I", len(a))
+        if a:
+            body += b"\0" * (-len(body) % 8) + struct.pack(f"<{len(a)}d", *a)
+    body += b"\0" * (-len(body) % 4) + struct.pack("<I", 4) + b"run\0"  # run_id
+    old = wire.CDR_LE + b"\0\0" + bytes(body)
+    msg = deserialize_message(wire.upgrade_body_state(old), BodyState)
+    assert (msg.tick, list(msg.position), msg.run_id, msg.header.frame_id) == (42, position, "run", "body")
+    assert len(msg.height) == len(msg.pitch) == 0
+    assert wire.decode_body_state_head(old) == (42, 3, 0, "run")
 
 
 def test_a_header_stamp_is_read_from_the_bytes_of_any_stamped_message():

@@ -17,7 +17,7 @@ implements the same protocol. Numerics only (numpy, numba), no ROS.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -39,6 +39,10 @@ class BodyReading:
     friction_force: np.ndarray
     length: np.ndarray  # (N-1,)
     resting_length: np.ndarray
+    # a body in its plane (plant_sim.mujoco_body): each module's lowest point above the ground plane (cm)
+    # and its pitch (rad); empty for a body on the line
+    height: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    pitch: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 class PlantBackend(Protocol):

@@ -129,7 +129,7 @@ class MujocoBody:
             t=float(d.time), segment_shear=chain.segment_shear(s[None, :], self.shear_source)[0],
             position=d.qpos[self.qx].copy(), velocity=v, alpha=self.alpha[0].copy(),
             friction_coefficient=mu, friction_force=s, length=self._segment_lengths(),
-            resting_length=self.L[0].copy())
+            resting_length=self.L[0].copy(), height=self.height() - self.params.module_radius, pitch=self.pitch())
         return reading
 
     def height(self) -> np.ndarray:

@@ -538,7 +538,7 @@ class PlantNode(Node):
         sec, nanosec = self._stamp(t)
         self.state_pub.publish(self.state_encoder.encode(sec, nanosec, tick, (
             r.position, r.velocity, r.alpha, r.friction_coefficient, r.friction_force, r.length, r.resting_length,
-            theta)))  # in wire.BODY_STATE_ARRAYS order
+            theta), (r.height, r.pitch)))  # in wire.BODY_STATE_ARRAYS and BODY_STATE_TAIL order
         self.published[self.state_pub.topic_name] += 1
         if tick % self.markers_every == 0:
             self.marker_pub.publish(body_markers(r, Time(sec=sec, nanosec=nanosec)))
@@ -562,8 +562,10 @@ class PlantNode(Node):
 
 
 def body_markers(r: BodyReading, st: Time) -> MarkerArray:
-    """The body for RViz and Foxglove: the masses (red where they grip) and the line through them, in m."""
-    pts = [Point(x=float(x) / 100.0, y=0.0, z=0.0) for x in r.position]  # cm -> m for viewers
+    """The body for RViz and Foxglove: the masses (red where they grip) and the line through them, in m;
+    a body in its plane at its modules' heights."""
+    z = r.height if len(r.height) == len(r.position) else np.zeros(len(r.position))
+    pts = [Point(x=float(x) / 100.0, y=0.0, z=float(h) / 100.0) for x, h in zip(r.position, z)]  # cm -> m for viewers
     gripping = r.friction_coefficient > 0.5 * np.maximum(r.alpha, 1e-12) * float(np.mean(r.length))
     body = Marker(type=Marker.SPHERE_LIST, id=0, ns="masses", action=Marker.ADD, points=pts,
                   colors=[ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0) if g else ColorRGBA(r=0.2, g=0.7, b=0.2, a=1.0)

@@ -214,21 +214,61 @@ def decode_body_state_head(data: bytes) -> BodyStateHead | None:
 
 BODY_STATE_ARRAYS = ("position", "velocity", "alpha", "friction_coefficient", "friction_force", "length",
                      "resting_length", "phase")  # caterpillar_msgs/BodyState's float64[] fields, in order
+# its float64[] fields after run_id: the body in its plane (empty for a body on the line), added after the
+# first recordings were made, which end at run_id
+BODY_STATE_TAIL = ("height", "pitch")
+
+
+def _float_sequence(parts: list, o: int, a) -> int:
+    """Append the CDR of a float64[] at offset `o` (from the end of the encapsulation header) to
+    `parts`; return the offset after it."""
+    data = np.ascontiguousarray(a, dtype="<f8").tobytes()
+    parts.append(b"\0" * (-o % 4))
+    o += -o % 4
+    parts.append(struct.pack("<I", len(data) // 8))
+    o += 4
+    if data:  # a sequence's elements are aligned to 8 only when there are any
+        parts.append(b"\0" * (-o % 8))
+        o += -o % 8
+        parts.append(data)
+        o += len(data)
+    return o
+
+
+def upgrade_body_state(data: bytes) -> bytes:
+    """The CDR bytes of a BodyState recorded before BODY_STATE_TAIL existed (they end at run_id),
+    as today's message with those fields empty: what a body on the line publishes. Replay and the
+    readers of recordings use it for a recording whose schema lacks them."""
+    parts = [bytes(data)]
+    o = len(data) - 4
+    for _ in BODY_STATE_TAIL:
+        o = _float_sequence(parts, o, ())
+    return b"".join(parts)
+
+
+def schema_has_body_tail(schema_text: bytes | str) -> bool:
+    """Whether a recording's BodyState schema (ros2msg text) has the BODY_STATE_TAIL fields."""
+    text = schema_text.decode() if isinstance(schema_text, bytes) else schema_text
+    first = text.split("\n====", 1)[0]  # the message itself, not the definitions it depends on
+    return all(any(line.split("#", 1)[0].split() == ["float64[]", name] for line in first.splitlines())
+               for name in BODY_STATE_TAIL)
 
 
 class BodyStateEncoder:
     """The CDR bytes of the plant's caterpillar_msgs/BodyState (header, uint64 tick, the eight
-    float64[] of BODY_STATE_ARRAYS, string run_id), little-endian: building the message object
-    and converting it cost the plant 15 % of its time at N = 12; this packs the arrays with numpy."""
+    float64[] of BODY_STATE_ARRAYS, string run_id, the float64[] of BODY_STATE_TAIL), little-endian:
+    building the message object and converting it cost the plant 15 % of its time at N = 12; this
+    packs the arrays with numpy."""
 
     def __init__(self, frame_id: str, run_id: str) -> None:
         fid, rid = frame_id.encode() + b"\0", run_id.encode() + b"\0"
         self._fid = struct.pack("<I", len(fid)) + fid
         self._rid = struct.pack("<I", len(rid)) + rid
-        self._stamp, self._u32, self._u64 = struct.Struct("<iI"), struct.Struct("<I"), struct.Struct("<Q")
+        self._stamp, self._u64 = struct.Struct("<iI"), struct.Struct("<Q")
 
-    def encode(self, sec: int, nanosec: int, tick: int, arrays) -> bytes:
-        """`arrays`: the eight float64 sequences of BODY_STATE_ARRAYS, in that order."""
+    def encode(self, sec: int, nanosec: int, tick: int, arrays, tail=((), ())) -> bytes:
+        """`arrays`: the eight float64 sequences of BODY_STATE_ARRAYS, in that order; `tail`: those of
+        BODY_STATE_TAIL (empty for a body on the line)."""
         parts = [CDR_LE, b"\0\0", self._stamp.pack(sec, nanosec), self._fid]
         o = 8 + len(self._fid)  # offset counted from the end of the encapsulation header
         parts.append(b"\0" * (-o % 8))
@@ -236,16 +276,11 @@ class BodyStateEncoder:
         parts.append(self._u64.pack(tick))
         o += 8
         for a in arrays:
-            data = np.ascontiguousarray(a, dtype="<f8").tobytes()
-            parts.append(b"\0" * (-o % 4))
-            o += -o % 4
-            parts.append(self._u32.pack(len(data) // 8))
-            o += 4
-            if len(data):  # a sequence's elements are aligned to 8 only when there are any
-                parts.append(b"\0" * (-o % 8))
-                o += -o % 8
-                parts.append(data)
-                o += len(data)
+            o = _float_sequence(parts, o, a)
         parts.append(b"\0" * (-o % 4))
+        o += -o % 4
         parts.append(self._rid)
+        o += len(self._rid)
+        for a in tail:
+            o = _float_sequence(parts, o, a)
         return b"".join(parts)

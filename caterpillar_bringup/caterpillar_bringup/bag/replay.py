@@ -3,7 +3,9 @@
 Replay republishes the recorded bytes on their topics with the original timing
 (log times) scaled by --rate, with each topic's recorded QoS (reliability,
 durability), and publishes /clock with the recorded time unless the bag holds
-/clock itself, so sim-time subscribers follow.
+/clock itself, so sim-time subscribers follow. A body state recorded before
+caterpillar_msgs/BodyState had `height` and `pitch` goes out as today's message with
+both empty (segment_controller.wire.upgrade_body_state).
 """
 
 from __future__ import annotations
@@ -14,8 +16,13 @@ from pathlib import Path
 import yaml
 from mcap.reader import make_reader
 
+from segment_controller import wire
+
 from . import reader
 from .errors import BagError
+
+
+BODY_STATE = "caterpillar_msgs/BodyState"
 
 
 def replay(path: str | Path, domain: int | None, rate: float = 1.0, topics: list[str] | None = None,
@@ -37,7 +44,7 @@ def replay(path: str | Path, domain: int | None, rate: float = 1.0, topics: list
         summary = make_reader(fh).get_summary()
     channels = {c.topic: c for c in summary.channels.values()}
     tool = Tool(domain, "replay")
-    pubs = {}
+    pubs, upgrade = {}, set()
     counts = {t: 0 for t in chosen}
     try:
         for t in chosen:
@@ -51,7 +58,10 @@ def replay(path: str | Path, domain: int | None, rate: float = 1.0, topics: list
                              else ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if q.get("durability") == "transient_local"
                              else DurabilityPolicy.VOLATILE)
-            pubs[t] = tool.node.create_publisher(message_class(summary.schemas[ch.schema_id].name), t, qos)
+            schema = summary.schemas[ch.schema_id]
+            pubs[t] = tool.node.create_publisher(message_class(schema.name), t, qos)
+            if schema.name.replace("/msg/", "/") == BODY_STATE and not wire.schema_has_body_tail(schema.data):
+                upgrade.add(t)  # recorded before BodyState had height and pitch: sent as today's, both empty
         clock_pub = None if "/clock" in chosen else tool.node.create_publisher(Clock, "/clock", 10)
         tool.spin(0.5)  # let subscribers match
         t0_bag = bi.start_ns + int((start or 0.0) * 1e9)
@@ -72,7 +82,7 @@ def replay(path: str | Path, domain: int | None, rate: float = 1.0, topics: list
                     c = Clock()
                     c.clock.sec, c.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
                     clock_pub.publish(c)
-                pubs[ch.topic].publish(msg.data)
+                pubs[ch.topic].publish(wire.upgrade_body_state(msg.data) if ch.topic in upgrade else msg.data)
                 counts[ch.topic] += 1
                 if on_publish is not None:
                     on_publish(ch.topic, due, time.monotonic())

@@ -390,7 +390,7 @@ class Bridge(CallsMixin, Node):
             return  # the robot without ground truth: nothing to draw
         grip = self.grip(msg.alpha, msg.friction_coefficient, msg.resting_length)
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        self.scene_ch.log(json.dumps(scene.scene_update(stamp_ns, pos, msg.alpha, grip, msg.phase)).encode(),
+        self.scene_ch.log(json.dumps(scene.scene_update(stamp_ns, pos, msg.alpha, grip, msg.phase, msg.height)).encode(),
                           log_time=t)
         self.tf_ch.log(json.dumps(scene.frame_transforms(stamp_ns, pos)).encode(), log_time=t)
         if self.start_com is None:

@@ -66,20 +66,24 @@ class GripCriterion:
         return figures.gripping(alpha, mu, mid)
 
 
-def scene_update(t_ns: int, position, alpha, gripping, phase) -> dict:
-    """One `foxglove.SceneUpdate` (JSON) of the body at time t_ns."""
+def scene_update(t_ns: int, position, alpha, gripping, phase, height=()) -> dict:
+    """One `foxglove.SceneUpdate` (JSON) of the body at time t_ns; `height` (cm, BodyState's: each
+    module's lowest point above the ground plane) lifts each mass and its leg, empty on the line."""
     x = np.asarray(position, dtype=float) * CM
     alpha = np.asarray(alpha, dtype=float)
     grip = np.asarray(gripping, dtype=bool)
     phase = np.asarray(phase, dtype=float)
-    z = LEG_H + MASS_D / 2  # masses ride on their legs; the ground is z = 0
-    spheres = [{"pose": _pose(float(xi), 0.0, z), "size": _point(MASS_D, MASS_D, MASS_D), "color": MASS} for xi in x]
-    legs = [{"pose": _pose(float(x[i]), 0.0, LEG_H / 2), "size": _point(LEG_W, LEG_W, LEG_H),
+    h = np.asarray(height, dtype=float) * CM
+    lift = h if h.shape == x.shape else np.zeros_like(x)
+    z = LEG_H + MASS_D / 2 + lift  # masses ride on their legs; the ground is z = 0
+    spheres = [{"pose": _pose(float(xi), 0.0, float(zi)), "size": _point(MASS_D, MASS_D, MASS_D), "color": MASS}
+               for xi, zi in zip(x, z)]
+    legs = [{"pose": _pose(float(x[i]), 0.0, float(lift[i]) + LEG_H / 2), "size": _point(LEG_W, LEG_W, LEG_H),
              "color": GRIP if grip[i] else SLIDE} for i in range(len(x)) if alpha[i] > 0]
     springs_pts, springs_cols, tiles = [], [], []
     for k, th in enumerate(phase[: len(x) - 1]):
         c = phase_color(float(th))
-        springs_pts += [_point(float(x[k]), 0.0, z), _point(float(x[k + 1]), 0.0, z)]
+        springs_pts += [_point(float(x[k]), 0.0, float(z[k])), _point(float(x[k + 1]), 0.0, float(z[k + 1]))]
         springs_cols += [c, c]
         tiles.append({"pose": _pose(float(0.5 * (x[k] + x[k + 1])), -0.004, 0.0005),
                       "size": _point(max(1e-4, 0.8 * float(x[k + 1] - x[k])), 0.0015, 0.001), "color": c})
@@ -91,7 +95,7 @@ def scene_update(t_ns: int, position, alpha, gripping, phase) -> dict:
     grid = {"type": 2, "pose": _pose(0.0), "thickness": 0.0002, "scale_invariant": False, "points": grid_pts,
             "color": {"r": 0.45, "g": 0.42, "b": 0.38, "a": 1.0}, "colors": [], "indices": []}
     ground = {"pose": _pose(com, 0.0, -0.0005), "size": _point(0.2 + 0.02, 0.02, 0.001), "color": GROUND}
-    head = {"pose": _pose(float(x[-1]) + 0.002, 0.0, z + 0.003), "billboard": True, "font_size": 12.0,
+    head = {"pose": _pose(float(x[-1]) + 0.002, 0.0, float(z[-1]) + 0.003), "billboard": True, "font_size": 12.0,
             "scale_invariant": True, "color": {"r": 0.2, "g": 0.2, "b": 0.2, "a": 1.0}, "text": "head"} if len(x) else None
     entity = {"timestamp": stamp(t_ns), "frame_id": WORLD, "id": "caterpillar", "lifetime": stamp(0),
               "frame_locked": False, "metadata": [], "arrows": [], "cubes": [ground] + legs + tiles,

@@ -33,7 +33,8 @@ class AnimateError(CaterpillarError, ValueError):
 
 @dataclass
 class Series:
-    """One body over time: t (T,), x (T, N) cm, theta (T, N-1), alpha (T, N), grip (T, N) bool."""
+    """One body over time: t (T,), x (T, N) cm, theta (T, N-1), alpha (T, N), grip (T, N) bool, and for a
+    body in its plane z (T, N) cm: each module's lowest point above the ground plane (None on the line)."""
 
     title: str
     t: np.ndarray
@@ -41,6 +42,7 @@ class Series:
     theta: np.ndarray
     alpha: np.ndarray
     grip: np.ndarray
+    z: np.ndarray | None = None
 
     def window(self, start: float | None, end: float | None) -> "Series":
         """The samples from `start` to `end` seconds after the first (None: from the start, to the end);
@@ -51,7 +53,8 @@ class Series:
         if keep.sum() < 2:
             raise AnimateError(f"{self.title}: fewer than two samples between --start {start} and --end {end} "
                                f"(the run spans 0-{self.t[-1] - self.t[0]:g} s)")
-        return Series(self.title, self.t[keep], self.x[keep], self.theta[keep], self.alpha[keep], self.grip[keep])
+        return Series(self.title, self.t[keep], self.x[keep], self.theta[keep], self.alpha[keep], self.grip[keep],
+                      None if self.z is None else self.z[keep])
 
 
 def from_bag(path: str | Path) -> Series:
@@ -71,7 +74,8 @@ def from_bag(path: str | Path) -> Series:
     mu = np.array([s.friction_coefficient for s in st], dtype=float)
     rl = np.array([s.resting_length for s in st], dtype=float)
     grip = figures.gripping(alpha, mu, 0.5 * (np.nanmin(rl) + np.nanmax(rl)))
-    return Series(Path(path).name, t, x, np.array([s.phase for s in st], dtype=float), alpha, grip)
+    z = np.array([s.height for s in st], dtype=float) if all(len(s.height) == x.shape[1] for s in st) else None
+    return Series(Path(path).name, t, x, np.array([s.phase for s in st], dtype=float), alpha, grip, z)
 
 
 def from_trajectory(traj, r: int, title: str) -> Series:
@@ -81,7 +85,8 @@ def from_trajectory(traj, r: int, title: str) -> Series:
     cfg, x = traj.configs[r], traj.x[r]
     alpha = np.broadcast_to(traj.alpha[r], x.shape)
     grip = figures.gripping(alpha, friction_coefficient(x, traj.alpha[r]), cfg.L_bar * (1 - cfg.A))
-    return Series(title, traj.t, x, traj.theta[r], np.array(alpha), grip)
+    z = None if traj.z is None else traj.z[r] - cfg.module_radius  # the body with weight: centres -> lowest points
+    return Series(title, traj.t, x, traj.theta[r], np.array(alpha), grip, z)
 
 
 def _writer(out: Path, fps: float):
@@ -140,7 +145,7 @@ def animate(panels: list[Series], out: str | Path, *, fps: float = 15.0, speed: 
         ax, rax = axes[0, col], axes[1, col]
         lo, hi = float(np.min(p.x)) - 0.3, float(np.max(p.x)) + 0.4
         ax.set_xlim(lo, hi)
-        ax.set_ylim(-0.6, 0.45)
+        ax.set_ylim(-0.6, 0.45 + (0.0 if p.z is None else max(0.0, float(np.max(p.z)))))
         ax.set_yticks([])
         ax.set_xlabel("x (cm)")
         ax.axhline(-0.35, color="0.45", lw=1.0)
@@ -164,12 +169,13 @@ def animate(panels: list[Series], out: str | Path, *, fps: float = 15.0, speed: 
             t = p.t[0] + i * speed / fps
             j = min(len(p.t) - 1, int(np.searchsorted(p.t, t - 1e-9)))
             x, th = p.x[j], p.theta[j]
-            springs.set_segments([[(x[k], 0.0), (x[k + 1], 0.0)] for k in range(len(x) - 1)])
+            y = np.zeros_like(x) if p.z is None else p.z[j]  # cm above the ground, as x
+            springs.set_segments([[(x[k], y[k]), (x[k + 1], y[k + 1])] for k in range(len(x) - 1)])
             springs.set_color([twilight(float(np.mod(v, 2 * math.pi) / (2 * math.pi))) for v in th])
-            legs.set_segments([[(x[m], -0.05), (x[m], -0.35)] for m in legged])
+            legs.set_segments([[(x[m], y[m] - 0.05), (x[m], y[m] - 0.35)] for m in legged])
             legs.set_color(["tab:red" if p.grip[j, m] else "0.6" for m in legged])
-            masses.set_data(x, np.zeros_like(x))
-            head.set_data([x[-1] + 0.08], [0.0])
+            masses.set_data(x, y)
+            head.set_data([x[-1] + 0.08], [y[-1]])
             com = float(np.mean(x) - np.mean(p.x[0]))
             label.set_text(f"t = {p.t[j]:6.2f} s   distance {com:+.2f} cm   (red legs grip)")
             cursor.set_xdata([p.t[j], p.t[j]])

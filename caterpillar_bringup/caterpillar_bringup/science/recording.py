@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from segment_controller import wire
+
 from ..bag import reader
 from ..bag.errors import BagError
 from . import analysis, figures
@@ -17,7 +19,8 @@ STATE_TOPIC = "/caterpillar/body/state"
 
 def body_states(path: str | Path) -> list[Any]:
     """Every /caterpillar/body/state message of a recording, deserialized; BagError if the topic
-    is missing or a message does not decode."""
+    is missing or a message does not decode. A recording made before BodyState had `height` and
+    `pitch` reads with both empty, as a body on the line publishes them."""
     from rclpy.serialization import deserialize_message
 
     from caterpillar_msgs.msg import BodyState
@@ -28,9 +31,12 @@ def body_states(path: str | Path) -> list[Any]:
         raise BagError(f"{path}: no {STATE_TOPIC} in this recording: nothing to analyse "
                        f"(topics: {', '.join(sorted(bi.topics)) or 'none'})")
     out = []
-    for _, _, m in reader.messages(path, [STATE_TOPIC]):
+    for schema, _, m in reader.messages(path, [STATE_TOPIC]):
+        data = m.data
+        if schema is not None and not wire.schema_has_body_tail(schema.data):
+            data = wire.upgrade_body_state(data)  # recorded before BodyState had height and pitch
         try:
-            out.append(deserialize_message(m.data, BodyState))
+            out.append(deserialize_message(data, BodyState))
         except Exception as exc:
             raise BagError(f"{path}: a {STATE_TOPIC} message at log time {m.log_time} does not decode: {exc}") from None
     return out
