@@ -145,7 +145,6 @@ def _log_times(path: Path, topic: str) -> dict[int, float]:
     from rclpy.serialization import deserialize_message
 
     from caterpillar_msgs.msg import BodyState
-
     from segment_controller import wire
 
     def state(sch, data):  # a recording made before BodyState had height and pitch ends at run_id

@@ -21,7 +21,6 @@ from segment_controller import wire
 from . import reader
 from .errors import BagError
 
-
 BODY_STATE = "caterpillar_msgs/BodyState"
 
 
