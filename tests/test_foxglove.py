@@ -109,8 +109,8 @@ def test_scene_lifts_each_mass_and_its_leg_by_the_body_states_height():
     assert [c["pose"]["position"]["z"] for c in legs] == pytest.approx([scene.LEG_H / 2, 0.003 + scene.LEG_H / 2,
                                                                          scene.LEG_H / 2])
     springs = lifted["lines"][0]["points"]
-    assert [p["z"] for p in springs] == pytest.approx([s["pose"]["position"]["z"] for s in lifted["spheres"]][i]
-                                                      for i in (0, 1, 1, 2))
+    zs = [s["pose"]["position"]["z"] for s in lifted["spheres"]]
+    assert [p["z"] for p in springs] == pytest.approx([zs[i] for i in (0, 1, 1, 2)])  # spring k: mass k to k + 1
     assert scene.scene_update(0, x, alpha, grip, phase, [])["entities"][0]["spheres"] == flat["spheres"]
 
 
@@ -441,8 +441,11 @@ def test_replay_foxglove_broadcasts_the_recordings_time(ros_domain, tmp_path):
         out, err = finish(proc, 120)
     assert proc.returncode == 130, err  # interrupted, as asked
     assert f"ws://127.0.0.1:{port}" in err
-    with open(bag, "rb") as fh:
-        recorded = {bytes(m.data) for _, ch, m in make_reader(fh).iter_messages() if ch.topic == "/caterpillar/body/state"}
+    from segment_controller import wire
+
+    with open(bag, "rb") as fh:  # made before BodyState had height and pitch: replay sends today's message
+        recorded = {bytes(m.data) if wire.schema_has_body_tail(sch.data) else wire.upgrade_body_state(m.data)
+                    for sch, ch, m in make_reader(fh).iter_messages() if ch.topic == "/caterpillar/body/state"}
     from mcap_ros2.decoder import DecoderFactory
 
     with open(bag, "rb") as fh:  # the recording holds /clock: replay republishes it, and that is the time

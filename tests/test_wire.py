@@ -131,13 +131,16 @@ def test_a_body_states_head_is_read_past_its_arrays(n):
         raw = serialize_message(msg)
         head = (v["tick"], len(arrays["position"]), len(arrays["phase"]), v["run_id"])
         assert wire.decode_body_state_head(raw) == head
-        # the head ends at the run id: whatever follows it (height, pitch) it needs not; a cut before the
-        # run id's last byte is never a head, and no cut gives a wrong one
-        after_run_id = 1 + 3 + sum(4 + 7 + 8 * len(a) for a in tail.values())  # its NUL, padding, the tail
+        # the head ends at the run id: whatever follows it (height, pitch) it needs not. No cut gives a
+        # wrong head, and a cut before the run id's length is never one: the fields before it are the
+        # bytes of the same message with an empty run id and tail, less those (at most 19 bytes: the run
+        # id's length and NUL, the tail's two lengths, their padding)
+        before = len(wire.BodyStateEncoder(v["frame_id"], "").encode(
+            0, 0, v["tick"], [arrays[f] for f in wire.BODY_STATE_ARRAYS])) - 19
         for cut in range(0, len(raw)):
             got = wire.decode_body_state_head(raw[:cut])
             assert got is None or got == head, cut
-            if cut < len(raw) - after_run_id - len(v["run_id"].encode()):
+            if cut < before:
                 assert got is None, cut
 
 
