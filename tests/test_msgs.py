@@ -58,6 +58,8 @@ EXPECTED_FIELDS = {
         'alpha': 'sequence<double>', 'friction_coefficient': 'sequence<double>',
         'friction_force': 'sequence<double>', 'length': 'sequence<double>',
         'resting_length': 'sequence<double>', 'phase': 'sequence<double>', 'run_id': 'string',
+        # the body with weight in its plane, after run_id: the older recordings end at run_id
+        'height': 'sequence<double>', 'pitch': 'sequence<double>',
     },
     SetGrip.Request: {'mass': 'uint32', 'alpha': 'double'},
     SetGrip.Response: {'success': 'boolean', 'message': 'string', 'previous_alpha': 'double'},
