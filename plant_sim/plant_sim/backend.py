@@ -45,6 +45,15 @@ class BodyReading:
     pitch: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def check_grip(mass: int, alpha: float, n_masses: int) -> None:
+    """ParameterError unless `mass` is one of the body's n_masses and `alpha` a grip coefficient (finite, >= 0):
+    what a simulated backend's set_alpha accepts."""
+    if not (0 <= mass < n_masses):
+        raise ParameterError("mass", mass, f"must be 0..{n_masses - 1}")
+    if not (np.isfinite(alpha) and alpha >= 0):
+        raise ParameterError("alpha", alpha, "a grip coefficient must be finite and >= 0")
+
+
 class PlantBackend(Protocol):
     """What the plant node drives, SimulatedChain or SerialBackend: the read/write cycle the module docstring
     describes."""
@@ -131,10 +140,7 @@ class SimulatedChain:
     def set_alpha(self, mass: int, alpha: float) -> float:
         """Set alpha of mass `mass` (finite, >= 0; the step bound is checked again for it) and return the
         previous value."""
-        if not (0 <= mass < self.n_masses):
-            raise ParameterError("mass", mass, f"must be 0..{self.n_masses - 1}")
-        if not (np.isfinite(alpha) and alpha >= 0):
-            raise ParameterError("alpha", alpha, "a grip coefficient must be finite and >= 0")
+        check_grip(mass, alpha, self.n_masses)
         previous = float(self.alpha[0, mass])
         new = self.params.with_alpha(tuple(self.alpha[0, :mass]) + (alpha,) + tuple(self.alpha[0, mass + 1:]))
         self.params = new  # re-validates the step bound for the new grip

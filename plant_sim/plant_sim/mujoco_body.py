@@ -23,7 +23,7 @@ import sys
 import numpy as np
 
 from . import chain
-from .backend import BodyReading
+from .backend import BodyReading, check_grip
 from .body import BodyParams, mjcf
 from .errors import CaterpillarError, ParameterError
 
@@ -151,10 +151,7 @@ class MujocoBody:
 
     def set_alpha(self, mass: int, alpha: float) -> float:
         """Set alpha of mass `mass` (finite, >= 0) and return the previous value."""
-        if not (0 <= mass < self.n_masses):
-            raise ParameterError("mass", mass, f"must be 0..{self.n_masses - 1}")
-        if not (np.isfinite(alpha) and alpha >= 0):
-            raise ParameterError("alpha", alpha, "a grip coefficient must be finite and >= 0")
+        check_grip(mass, alpha, self.n_masses)
         previous = float(self.alpha[0, mass])
         self.alpha = self.alpha.copy()
         self.alpha[0, mass] = alpha

@@ -176,8 +176,9 @@ def simulate_body(configs: ModelConfig | Sequence[ModelConfig], duration: float 
         body.start(np.array([osc.resting_length1(th, p) for th in theta]))
 
         def sample(j: int) -> None:
-            reading = body.read()
-            xs[r, j], zs[r, j], pitches[r, j], ths[r, j] = reading.position, body.height(), body.pitch(), theta
+            reading = body.read()  # its heights are the modules' lowest points: the centres are a radius up
+            xs[r, j], zs[r, j], pitches[r, j], ths[r, j] = (reading.position, reading.height + cfg.module_radius,
+                                                            reading.pitch, theta)
 
         sample(0)
         for n in range(n_ticks):
