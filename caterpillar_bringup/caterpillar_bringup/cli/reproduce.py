@@ -16,6 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--study", choices=("paper", "body", "all"), default="paper",
                    help="paper: figures 4, 5, 7, 9 and the claims (default); body: the open question on the "
                         "body with weight (MuJoCo): speed against the motors' mass, slopes and steps; all: both")
+    p.add_argument("--plant", choices=("chain", "mujoco"), default="chain",
+                   help="the body the paper's study runs on: the chain of eq. 2.1-2.5 (default) or the body with "
+                        "weight in MuJoCo, the robot as its own body (the body study always runs on MuJoCo)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -24,7 +27,8 @@ def main(args: argparse.Namespace) -> int:
     from ..science import body_study, reproduce
 
     if args.study in ("paper", "all"):
-        reproduce.main(out=args.out, quick=args.quick, seeds=args.seeds, progress=not args.no_progress)
+        reproduce.main(out=args.out, quick=args.quick, seeds=args.seeds, progress=not args.no_progress,
+                       plant=args.plant)
     if args.study in ("body", "all"):
         body_study.main(out=args.out, quick=args.quick, seeds=args.seeds, progress=not args.no_progress)
     return 0

@@ -126,16 +126,8 @@ def run_point(point: dict[str, Any], plan: Plan) -> dict[str, Any]:
 
 def run(plan: Plan, workers: int | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """Every point of `plan`, one Dask task each on an embedded LocalCluster; rows in points' order."""
-    todo = points(plan)
-    with explore.dask_client(workers=workers) as client:
-        futures = client.map(run_point, todo, plan=plan, pure=False)
-        if progress:
-            from distributed import as_completed
-            from tqdm import tqdm
-
-            for _ in tqdm(as_completed(futures), total=len(futures), desc="body study", unit="run"):
-                pass
-        return client.gather(futures)
+    return explore.map_tasks(run_point, points(plan), desc="body study", progress=progress, workers=workers,
+                             plan=plan)
 
 
 # --------------------------------------------------------------------------- analysis

@@ -69,7 +69,8 @@ CONVERGED_RAD = 0.1
 WAVE_RAD_PER_PAIR = 0.05
 MEASURES = ("distance_cm", "speed_cm_s", "phase_lag_rad", "gait", "wave", "converge_time_s", "converged")
 # the files whose code computes a row: a change to any of them changes every key
-_CODE_FILES = ("plant_sim/compiled.py", "plant_sim/chain.py", "plant_sim/layouts.py",
+_CODE_FILES = ("plant_sim/compiled.py", "plant_sim/chain.py", "plant_sim/layouts.py", "plant_sim/body.py",
+               "plant_sim/mujoco_body.py",
                "segment_controller/oscillator.py", "segment_controller/laws.py", "science/kernel.py", "science/reference.py",
                "science/analysis.py", "science/config.py", "science/explore.py")
 CONNECT_TIMEOUT = "20s"  # to reach an existing cluster's scheduler
@@ -556,6 +557,24 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
                                silence_logs=logging.ERROR)
     with cluster, Client(cluster) as client:
         yield client
+
+
+def map_tasks(fn: Callable[..., Any], items: Sequence[Any], *, desc: str, progress: bool = False,
+              workers: int | None = None, client: Any = None, **kwargs: Any) -> list[Any]:
+    """fn(item, **kwargs) for every item, one Dask task each, on `client` or else an embedded
+    LocalCluster (dask_client); the results in the items' order. A progress bar (`desc`) counts
+    finished tasks."""
+    if client is None:
+        with dask_client(workers=workers) as own:
+            return map_tasks(fn, items, desc=desc, progress=progress, client=own, **kwargs)
+    futures = client.map(fn, list(items), pure=False, **kwargs)
+    if progress:
+        from distributed import as_completed
+        from tqdm import tqdm
+
+        for _ in tqdm(as_completed(futures), total=len(futures), desc=desc, unit="run"):
+            pass
+    return client.gather(futures)
 
 
 def explore(spec: Spec | str | os.PathLike, out: str | os.PathLike, *, scheduler: str | None = None,

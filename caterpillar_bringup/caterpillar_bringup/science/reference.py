@@ -67,6 +67,27 @@ class Trajectory:
                           pick(self.z), pick(self.pitch))
 
 
+def concat(trajs: Sequence[Trajectory]) -> Trajectory:
+    """Trajectories of the same samples (the same t) as one, their runs one after the other."""
+    if not trajs:
+        raise ValueError("concat needs at least one trajectory")
+    t = trajs[0].t
+    if any(len(tr.t) != len(t) or not np.array_equal(tr.t, t) for tr in trajs):
+        raise ValueError("concat: the trajectories are sampled at different times")
+
+    def join(name: str) -> np.ndarray | None:
+        parts = [getattr(tr, name) for tr in trajs]
+        if all(p is None for p in parts):
+            return None
+        if any(p is None for p in parts):
+            raise ValueError(f"concat: some trajectories have {name} and some do not")
+        return np.concatenate(parts)
+
+    return Trajectory([c for tr in trajs for c in tr.configs], t,
+                      *(join(n) for n in ("x", "theta", "alpha", "final_x", "final_v", "final_theta", "tension_sq",
+                                          "z", "pitch")))
+
+
 def initial_phases(cfg: ModelConfig) -> np.ndarray:
     """Initial phases: uniform on [0, 2 pi) from the seed, or all zero."""
     if cfg.initial_phase == "zero":

@@ -13,6 +13,7 @@ the scale scan shows where that number comes from.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -24,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from plant_sim.chain import friction_coefficient
+from segment_controller.errors import ParameterError
 
 from . import analysis, config, explore, figures, maps, reference
 
@@ -51,6 +53,11 @@ class Plan:
     map_duration: float = 200.0
     map_sigma: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6)
     map_epsilon: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)
+    # the readings of the feedback term that run (keys of `readings`)
+    readings: tuple[str, ...] = ("printed", "rescaled")
+    # the body every run is on: the chain of eq. 2.1-2.5, or the body with weight in MuJoCo (ROBOTS: its
+    # robot is the robot's own body)
+    plant: str = "chain"
 
 
 FULL = Plan(duration=600.0, sweep_duration=400.0, robot_duration=300.0, seeds=3,
@@ -58,6 +65,17 @@ FULL = Plan(duration=600.0, sweep_duration=400.0, robot_duration=300.0, seeds=3,
 QUICK = Plan(duration=60.0, sweep_duration=40.0, robot_duration=40.0, seeds=1,
              p_values=(10.0, 1.0, 0.1), scales=(1.0, 5.0, 10.0), record_dt=0.1,
              map_duration=40.0, map_sigma=(0.0, 0.1, 0.4, 1.6), map_epsilon=(0.0, 0.1, 0.4))
+# On MuJoCo a run costs about 20x the chain's (bench/body.py): the runs keep the chain's lengths (the
+# lags need them to converge) with two seeds, the default reading only, a coarser scale scan and map.
+MUJOCO = Plan(duration=600.0, sweep_duration=400.0, robot_duration=300.0, seeds=2,
+              p_values=FULL.p_values, scales=(1.0, 3.0, 5.0, 7.0, 10.0), readings=("rescaled",),
+              map_duration=200.0, map_sigma=(0.0, 0.1, 0.4, 1.6), map_epsilon=(0.0, 0.1, 0.4), plant="mujoco")
+MUJOCO_QUICK = Plan(**{**asdict(QUICK), "readings": ("rescaled",), "map_sigma": (0.0, 0.4), "map_epsilon": (0.0, 0.4),
+                       "plant": "mujoco"})
+PLANS = {("chain", False): FULL, ("chain", True): QUICK, ("mujoco", False): MUJOCO, ("mujoco", True): MUJOCO_QUICK}
+# the robot of fig. 7 on each plant, by its role in the results: on MuJoCo the robot's own body
+ROBOTS = {"chain": {"robot_crawling": "robot_crawling", "robot_inching": "robot_inching"},
+          "mujoco": {"robot_crawling": "robot_body_crawling", "robot_inching": "robot_body_inching"}}
 
 
 @functools.cache
@@ -107,47 +125,58 @@ def _aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def simulate_runs(cfgs: list[config.ModelConfig], record_dt: float, progress: bool,
+                  client: Any = None) -> reference.Trajectory:
+    """Run configs of the same N and duration: on the chain as one batch of the reference
+    integrator; on MuJoCo one run per Dask task (reference.simulate_body, the graph's schedule), on
+    `client` or else an embedded LocalCluster of this machine's cores."""
+    if cfgs[0].plant != "mujoco":
+        return reference.simulate(cfgs, record_dt=record_dt, progress=progress)
+    return reference.concat(explore.map_tasks(reference.simulate_body, cfgs, desc="MuJoCo runs", progress=progress,
+                                              client=client, record_dt=record_dt))
+
+
 def simulate_groups(groups: dict[str, list[config.ModelConfig]], record_dt: float,
-                    progress: bool) -> dict[str, reference.Trajectory]:
+                    progress: bool, client: Any = None) -> dict[str, reference.Trajectory]:
     """Run groups of configs (same N and duration) as one batch and hand each group its runs.
 
     A run's numbers do not depend on the batch it is in (the tests check this), so one
     large batch only saves time: fewer, longer loops over runs.
     """
-    cfgs = [c for group in groups.values() for c in group]
-    traj = reference.simulate(cfgs, record_dt=record_dt, progress=progress)
+    traj = simulate_runs([c for group in groups.values() for c in group], record_dt, progress, client)
     out, r0 = {}, 0
     for key, group in groups.items():
-        s = slice(r0, r0 + len(group))
-        out[key] = reference.Trajectory(group, traj.t, traj.x[s], traj.theta[s], traj.alpha[s],
-                                        traj.final_x[s], traj.final_v[s], traj.final_theta[s])
+        out[key] = reference.concat([traj.run(r) for r in range(r0, r0 + len(group))])
         r0 += len(group)
     return out
 
 
-def _run_configs(plan: Plan, rds: dict[str, dict[str, Any]], names, duration: float, progress: bool):
-    """Configs `names`, every seed, every reading in one batch: {reading: (trajectory, per config)}."""
-    groups = {rd: [_load(n, {**reading, "seed": s, "duration": duration})
-                   for n in names for s in range(plan.seeds)] for rd, reading in rds.items()}
+def _run_configs(plan: Plan, rds: dict[str, dict[str, Any]], names: dict[str, str], duration: float, progress: bool,
+                 client: Any = None):
+    """Configs `names` ({key in the results: config}) on the plan's plant, every seed, every reading in
+    one batch: {reading: (trajectory, per key)}."""
+    groups = {rd: [_load(n, {**reading, "plant": plan.plant, "seed": s, "duration": duration})
+                   for n in names.values() for s in range(plan.seeds)] for rd, reading in rds.items()}
     out = {}
-    for rd, traj in simulate_groups(groups, plan.record_dt, progress).items():
+    for rd, traj in simulate_groups(groups, plan.record_dt, progress, client).items():
         runs = _summaries(traj)
         out[rd] = traj, {n: _aggregate(runs[i * plan.seeds:(i + 1) * plan.seeds]) for i, n in enumerate(names)}
     return out
 
 
-def run_models(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
+def run_models(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool, client: Any = None):
     """Models (i)-(iii), every seed, every reading in one batch: {reading: (trajectory, per model)}."""
-    return _run_configs(plan, rds, MODELS, plan.duration, progress)
+    return _run_configs(plan, rds, {m: m for m in MODELS}, plan.duration, progress, client)
 
 
-def run_sweeps_and_scan(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
+def run_sweeps_and_scan(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool, client: Any = None):
     """The p sweep of every reading and the feedback scale scan, in one batch: ({reading: sweep}, scan)."""
-    groups = {rd: [_load(m, {**reading, "p": p, "seed": s, "duration": plan.sweep_duration})
+    on = {"plant": plan.plant, "duration": plan.sweep_duration}
+    groups = {rd: [_load(m, {**reading, **on, "p": p, "seed": s})
                    for m in MODELS for p in plan.p_values for s in range(plan.seeds)] for rd, reading in rds.items()}
-    groups["scale_scan"] = [_load(m, {"feedback": "rescaled", "feedback_scale": sc, "duration": plan.sweep_duration})
+    groups["scale_scan"] = [_load(m, {**on, "feedback": "rescaled", "feedback_scale": sc})
                             for m in MODELS for sc in plan.scales]
-    trajs = simulate_groups(groups, 1.0, progress)
+    trajs = simulate_groups(groups, 1.0, progress, client)
     sweeps: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for rd in rds:
         runs = _summaries(trajs[rd])
@@ -165,23 +194,25 @@ def run_sweeps_and_scan(plan: Plan, rds: dict[str, dict[str, Any]], progress: bo
     return sweeps, scan
 
 
-def run_robot(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool):
-    """The robot, crawling and inching, every seed, every reading in one batch: {reading: (trajectory, per config)}."""
-    return _run_configs(plan, rds, ("robot_crawling", "robot_inching"), plan.robot_duration, progress)
+def run_robot(plan: Plan, rds: dict[str, dict[str, Any]], progress: bool, client: Any = None):
+    """The robot, crawling and inching (ROBOTS: on MuJoCo the robot's own body), every seed, every reading
+    in one batch: {reading: (trajectory, per config)}."""
+    return _run_configs(plan, rds, ROBOTS[plan.plant], plan.robot_duration, progress, client)
 
 
-def run_map(plan: Plan, outdir: Path, progress: bool) -> dict[str, Any]:
+def run_map(plan: Plan, outdir: Path, progress: bool, client: Any = None) -> dict[str, Any]:
     """The map the paper never drew: gait and speed over sigma x epsilon for Models (i)-(iii) at
     p = 10 (every seed), run by `explore` on an embedded Dask cluster into OUT/map/, drawn to
     OUT/map_sigma_epsilon.png; returns its sentence (`map_sentence`) and its cells."""
     spec = explore.Spec(config="model_ii", duration=plan.map_duration, seeds=tuple(range(plan.seeds)),
+                        fixed={"plant": plan.plant},
                         grid={"layout": list(MODELS), "epsilon": list(plan.map_epsilon), "sigma": list(plan.map_sigma)},
                         record_dt=plan.record_dt, source="reproduce")
-    res = explore.explore(spec, outdir / "map", progress=progress)
+    res = explore.explore(spec, outdir / "map", progress=progress, client=client)
     rows = res.table.to_pylist()
     maps.draw(rows, "sigma", "epsilon", outdir / "map_sigma_epsilon.png", facet="layout",
               title=f"gait over feedback (sigma) and coupling (epsilon), p = 10, {plan.map_duration:g} s, "
-                    f"{plan.seeds} seed(s)")
+                    f"{plan.seeds} seed(s){on_plant(plan)}")
     per_model = {m: maps.cells([r for r in rows if r["layout"] == m], "sigma", "epsilon") for m in MODELS}
     return {"sentence": map_sentence(per_model), "points": res.points,
             "cells": {m: [{"sigma": k[0], "epsilon": k[1], **v} for k, v in sorted(c.items())]
@@ -304,7 +335,7 @@ def smallest_passing_scale(scan: dict[str, list[dict[str, Any]]]) -> float | Non
 # --------------------------------------------------------------------------- figures
 
 
-def fig4(trajs: dict[str, Any], seeds: int, path: Path) -> None:
+def fig4(trajs: dict[str, Any], seeds: int, path: Path, suffix: str = "") -> None:
     """Figure 4 to `path`: distance travelled and rear-to-front phase difference of Models (i)-(iii),
     per reading (seed 0)."""
     plt = figures.pyplot()
@@ -323,13 +354,13 @@ def fig4(trajs: dict[str, Any], seeds: int, path: Path) -> None:
             ax[1, col].axhline(target, color="grey", ls=":", lw=0.8)
             ax[1, col].text(traj.t[-1], target, txt, va="bottom", ha="right", color="grey")
         ax[0, col].legend(loc="upper left")
-    fig.suptitle("Figure 4: distance travelled and front-rear phase difference (seed 0)")
+    fig.suptitle(f"Figure 4: distance travelled and front-rear phase difference (seed 0){suffix}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def fig5(traj, seeds: int, reading: str, path: Path) -> None:
+def fig5(traj, seeds: int, reading: str, path: Path, suffix: str = "") -> None:
     """Figure 5 to `path` for one reading: each model's phase raster over the last 10 s and the body
     over its last cycle."""
     plt = figures.pyplot()
@@ -348,20 +379,22 @@ def fig5(traj, seeds: int, reading: str, path: Path) -> None:
         grip = figures.gripping(traj.alpha[r], mu, cfg.L_bar * (1 - cfg.A))
         figures.cycle_snapshots(ax[i, 1], t, x, grip, figures.last_cycle(t, traj.theta[r][:, 0]))
         ax[i, 1].set_title(f"{LABEL[m]}: one cycle (red: gripping legs, > head)")
-    fig.suptitle(f"Figure 5 ({reading} reading, seed 0)")
+    fig.suptitle(f"Figure 5 ({reading} reading, seed 0){suffix}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def crawl_vs_inch(path: Path, quick: bool = False, progress: bool = False, duration: float = 40.0) -> Path:
-    """Models (ii) and (iii) side by side (rescaled reading, seed 0): crawling against inching.
-    Its own short runs, sampled every 50 ms (the main runs are sampled too coarsely to animate)."""
+def crawl_vs_inch(path: Path, quick: bool = False, progress: bool = False, duration: float = 40.0,
+                  plant: str = "chain", client: Any = None) -> Path:
+    """Models (ii) and (iii) side by side (rescaled reading, seed 0) on `plant`: crawling against
+    inching. Its own short runs, sampled every 50 ms (the main runs are sampled too coarsely to animate)."""
     from . import animate
 
     reading = readings()["rescaled"]
-    cfgs = [config.load(m, {**reading, "seed": 0, "duration": duration}) for m in ("model_ii", "model_iii")]
-    traj = reference.simulate(cfgs, record_dt=0.05)
+    cfgs = [config.load(m, {**reading, "plant": plant, "seed": 0, "duration": duration})
+            for m in ("model_ii", "model_iii")]
+    traj = simulate_runs(cfgs, 0.05, False, client)
     panels = [animate.from_trajectory(traj, i, f"{LABEL[m]}: {g} (rescaled feedback)")
               for i, (m, g) in enumerate((("model_ii", "crawling"), ("model_iii", "inching")))]
     shown = 4.0 if quick else 8.0
@@ -370,7 +403,7 @@ def crawl_vs_inch(path: Path, quick: bool = False, progress: bool = False, durat
     return path
 
 
-def fig7(trajs: dict[str, Any], seeds: int, path: Path) -> None:
+def fig7(trajs: dict[str, Any], seeds: int, path: Path, title: str = "the 4-segment robot model (eq. 3.1)") -> None:
     """Figure 7 to `path`: the robot model crawling and inching, distance and phase differences, per reading."""
     plt = figures.pyplot()
     fig, ax = plt.subplots(3, len(trajs), figsize=(5.5 * len(trajs), 9), squeeze=False, sharex=True)
@@ -390,13 +423,13 @@ def fig7(trajs: dict[str, Any], seeds: int, path: Path) -> None:
         ax[0, col].set_ylabel("distance travelled (cm)")
         ax[0, col].legend(loc="upper left")
         ax[2, col].set_xlabel("time (s)")
-    fig.suptitle("Figure 7: the 4-segment robot model (eq. 3.1), crawling vs inching (seed 0)")
+    fig.suptitle(f"Figure 7: {title}, crawling vs inching (seed 0)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def fig9(sweeps: dict[str, Any], path: Path) -> None:
+def fig9(sweeps: dict[str, Any], path: Path, suffix: str = "") -> None:
     """Figure 9 to `path`: each model's rear-to-front phase difference against p, per reading."""
     plt = figures.pyplot()
     fig, ax = plt.subplots(1, len(sweeps), figsize=(5.5 * len(sweeps), 4), squeeze=False, sharey=True)
@@ -415,7 +448,7 @@ def fig9(sweeps: dict[str, Any], path: Path) -> None:
         a.axhline(math.pi, color="grey", ls=":", lw=0.8)
     ax[0, 0].set_ylabel("rear-to-front phase difference (rad)")
     ax[0, 0].legend()
-    fig.suptitle("Figure 9: phase difference against p")
+    fig.suptitle(f"Figure 9: phase difference against p{suffix}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -443,6 +476,21 @@ def fig_scale(scan: dict[str, Any], chosen: float, path: Path) -> None:
 
 # --------------------------------------------------------------------------- report
 
+def on_plant(plan: Plan) -> str:
+    """What a figure's title adds for the plan's plant: nothing on the chain."""
+    return "" if plan.plant == "chain" else ", on the body with weight (MuJoCo)"
+
+
+def _runs_on(plant: str) -> str:
+    if plant == "chain":
+        return "Every run is on the chain of masses of eq. 2.1-2.5 (the reference integrator)."
+    robots = ROBOTS[plant]
+    return ("Every run is on the body with weight in MuJoCo (`--plant mujoco`, docs/guides/mujoco.md): the paper's "
+            "models with their table-1 masses in the sagittal plane on flat ground, on the graph's schedule; the robot "
+            f"is the robot's own body ({robots['robot_crawling']}, {robots['robot_inching']}: motor modules of 1 g "
+            "that the body cannot lift).")
+
+
 def markdown(res: dict[str, Any]) -> str:
     """results.md: the claims beside the measurements, convergence per run and the scale scan."""
     plan = res["plan"]
@@ -453,8 +501,11 @@ def markdown(res: dict[str, Any]) -> str:
         f"{plan['robot_duration']:g} s for the robot; {plan['seeds']} seed(s) each; figures are from seed 0. "
         f"Phase lags are averaged over the last quarter of a run. \"About X\" holds within {TOLERANCE:.0%} of X.",
         "",
+        _runs_on(plan["plant"]),
+        "",
         "Readings: **printed** = table 1 as printed (sigma = 0.2, `--set feedback=printed`); "
-        f"**rescaled** = sigma x {config.RESCALED_FEEDBACK_SCALE:g} (the default), see docs/guides/design.md.",
+        f"**rescaled** = sigma x {config.RESCALED_FEEDBACK_SCALE:g} (the default), see docs/guides/design.md. "
+        "Run here: " + ", ".join(plan["readings"]) + ".",
         "",
         "| reading | claim | paper | measured | reproduced |",
         "| --- | --- | --- | --- | --- |",
@@ -484,15 +535,19 @@ def markdown(res: dict[str, Any]) -> str:
               f"map_sigma_epsilon.png: the gait and the speed over sigma (feedback) and epsilon (coupling) for each "
               f"model at p = 10, {plan['map_duration']:g} s per point, {res['map']['points']} points (table: map/explore.parquet). "
               + res["map"]["sentence"], "",
-              "Figures: fig4.png, fig5_printed.png, fig5_rescaled.png, fig7.png, fig9.png, scale_scan.png, "
-              "map_sigma_epsilon.png.", ""]
+              "Figures: fig4.png, " + ", ".join(f"fig5_{rd}.png" for rd in plan["readings"])
+              + ", fig7.png, fig9.png, scale_scan.png, map_sigma_epsilon.png.", ""]
     return "\n".join(lines)
 
 
-def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool = True) -> dict[str, Any]:
-    """Run every experiment of `caterpillar reproduce` and write the figures, crawl_vs_inch.gif,
-    results.json and results.md to `out`; return the results."""
-    plan = QUICK if quick else FULL
+def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool = True, plant: str = "chain",
+         plan: Plan | None = None) -> dict[str, Any]:
+    """Run every experiment of `caterpillar reproduce` on `plant` (the chain, or the body with weight
+    in MuJoCo: PLANS) and write the figures, crawl_vs_inch.gif, results.json and results.md to `out`;
+    return the results. `plan` replaces the plant's own plan."""
+    if plant not in ROBOTS:
+        raise ParameterError("plant", plant, f"choose one of {', '.join(ROBOTS)}")
+    plan = plan or PLANS[plant, quick]
     if seeds:
         plan = Plan(**{**asdict(plan), "seeds": seeds})
     outdir = Path(out)
@@ -500,29 +555,41 @@ def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool
     t0 = time.perf_counter()
     res: dict[str, Any] = {"plan": asdict(plan), "readings": {},
                            "rescaled_feedback_scale": config.RESCALED_FEEDBACK_SCALE}
-    rds = readings()
-    models = run_models(plan, rds, progress)
-    robot = run_robot(plan, rds, progress)
-    sweeps, scan = run_sweeps_and_scan(plan, rds, progress)
-    model_trajs = {rd: models[rd][0] for rd in rds}
-    robot_trajs = {rd: robot[rd][0] for rd in rds}
-    for rd in rds:
-        res["readings"][rd] = {"models": models[rd][1], "robot": robot[rd][1], "sweep": sweeps[rd]}
-        fig5(model_trajs[rd], plan.seeds, rd, outdir / f"fig5_{rd}.png")
-    res["scale_scan"] = scan
-    res["smallest_passing_scale"] = smallest_passing_scale(scan)
-    res["claims"] = claims(res)
-    res["converged"] = all(a["drift_rad"] < 0.05 and a["phase_lag_spread_rad"] < 0.1
-                           for r in res["readings"].values() for a in {**r["models"], **r["robot"]}.values())
-    fig4(model_trajs, plan.seeds, outdir / "fig4.png")
-    fig7(robot_trajs, plan.seeds, outdir / "fig7.png")
-    fig9(sweeps, outdir / "fig9.png")
-    fig_scale(scan, config.RESCALED_FEEDBACK_SCALE, outdir / "scale_scan.png")
-    res["map"] = run_map(plan, outdir, progress)
-    res["wall_time_s"] = time.perf_counter() - t0  # simulations, summaries and figures
-    crawl_vs_inch(outdir / "crawl_vs_inch.gif", quick=quick, progress=progress)  # not in wall_time_s: the animation
+    rds = {rd: reading for rd, reading in readings().items() if rd in plan.readings}
+    with contextlib.ExitStack() as stack:
+        # on MuJoCo every run is a Dask task: one embedded cluster serves them all
+        client = stack.enter_context(explore.dask_client()) if plan.plant == "mujoco" else None
+        _experiments(plan, rds, outdir, res, progress, client)
+        res["wall_time_s"] = time.perf_counter() - t0  # simulations, summaries and figures
+        # not in wall_time_s: the animation
+        crawl_vs_inch(outdir / "crawl_vs_inch.gif", quick=plan.duration < FULL.duration, progress=progress,
+                      duration=min(40.0, plan.duration), plant=plan.plant, client=client)
     (outdir / "results.json").write_text(json.dumps(res, indent=1))
     (outdir / "results.md").write_text(markdown(res))
     print(markdown(res))
     print(f"wrote {outdir}/ in {res['wall_time_s']:.1f} s")
     return res
+
+
+def _experiments(plan: Plan, rds: dict[str, dict[str, Any]], outdir: Path, res: dict[str, Any], progress: bool,
+                 client: Any) -> None:
+    suffix = on_plant(plan)
+    models = run_models(plan, rds, progress, client)
+    robot = run_robot(plan, rds, progress, client)
+    sweeps, scan = run_sweeps_and_scan(plan, rds, progress, client)
+    model_trajs = {rd: models[rd][0] for rd in rds}
+    robot_trajs = {rd: robot[rd][0] for rd in rds}
+    for rd in rds:
+        res["readings"][rd] = {"models": models[rd][1], "robot": robot[rd][1], "sweep": sweeps[rd]}
+        fig5(model_trajs[rd], plan.seeds, rd, outdir / f"fig5_{rd}.png", suffix)
+    res["scale_scan"] = scan
+    res["smallest_passing_scale"] = smallest_passing_scale(scan)
+    res["claims"] = claims(res)
+    res["converged"] = all(a["drift_rad"] < 0.05 and a["phase_lag_spread_rad"] < 0.1
+                           for r in res["readings"].values() for a in {**r["models"], **r["robot"]}.values())
+    fig4(model_trajs, plan.seeds, outdir / "fig4.png", suffix)
+    fig7(robot_trajs, plan.seeds, outdir / "fig7.png",
+         "the 4-segment robot model (eq. 3.1)" if plan.plant == "chain" else "the robot's body in MuJoCo")
+    fig9(sweeps, outdir / "fig9.png", suffix)
+    fig_scale(scan, config.RESCALED_FEEDBACK_SCALE, outdir / "scale_scan.png")
+    res["map"] = run_map(plan, outdir, progress, client)
