@@ -68,7 +68,7 @@ QUICK = Plan(duration=60.0, sweep_duration=40.0, robot_duration=40.0, seeds=1,
 # On MuJoCo a run costs about 20x the chain's (bench/body.py): the runs keep the chain's lengths (the
 # lags need them to converge) with two seeds, the default reading only, a coarser scale scan and map.
 MUJOCO = Plan(duration=600.0, sweep_duration=400.0, robot_duration=300.0, seeds=2,
-              p_values=FULL.p_values, scales=(1.0, 3.0, 5.0, 7.0, 10.0), readings=("rescaled",),
+              p_values=FULL.p_values, scales=(1.0, 3.0, 5.0, 6.0, 7.0, 10.0), readings=("rescaled",),
               map_duration=200.0, map_sigma=(0.0, 0.1, 0.4, 1.6), map_epsilon=(0.0, 0.1, 0.4), plant="mujoco")
 MUJOCO_QUICK = Plan(**{**asdict(QUICK), "readings": ("rescaled",), "map_sigma": (0.0, 0.4), "map_epsilon": (0.0, 0.4),
                        "plant": "mujoco"})
