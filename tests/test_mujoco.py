@@ -154,17 +154,43 @@ def test_a_step_holds_the_modules_up_and_an_arched_light_body_lifts_its_contract
 
 
 def test_a_body_the_engine_loses_stops_the_run_with_an_error_naming_what_to_change(tmp_path, monkeypatch, capfd):
-    """A light body under a strong arch folds on itself and MuJoCo gives up on it (and resets it):
+    """A light body under a strong arch folds back on itself: the run stops at the fold, naming the
+    arch. A spring too stiff for the physics step makes MuJoCo give up on the body (and reset it):
     the run stops there, never goes on from the reset state; MuJoCo's warning goes to stderr, not
     to a log file in the working directory."""
     from plant_sim.mujoco_body import BodyUnstable
 
     monkeypatch.chdir(tmp_path)
     cfg = body_config("model_iii", m=0.01, arch=2.0, motor_mass=0.03, belly_grip=1.0, duration=5.0, seed=0)
-    with pytest.raises(BodyUnstable, match="arch = 2 and bending_stiffness = 10"):
+    with pytest.raises(BodyUnstable, match="folded at .*arch = 2, bending_stiffness = 10"):
         reference.simulate(cfg)
+    body = MujocoBody(BodyParams(alpha=(10.0,) * 5, k=1e30))
+    body.start(np.full(4, 0.5))
+    body.write(np.full(4, 0.3))
+    with pytest.raises(BodyUnstable, match=r"became unstable at t = 0.000 s .* dt = 0.001 s .*k = 1e\+30"):
+        body.update(0.01)
     assert "mujoco: warning: Nan, Inf or huge value in QACC" in capfd.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_modules_too_heavy_for_their_springs_fold_the_body_and_are_refused_naming_why():
+    """Above about 1.3 g a module, the RTS spring and damper of table 1 (k = 100, c = 1) are so
+    underdamped that a segment overshoots its resting length through zero: the chain itself then
+    passes its masses through each other (computed here on the chain, independently of MuJoCo).
+    The body with weight stops at the first fold, naming the segment and the damping ratio,
+    instead of going on from a body folded back on itself (at 3 g it was thrown 80 cm up)."""
+    from plant_sim.mujoco_body import BodyUnstable
+
+    chain = reference.simulate(config.load("robot_crawling", {"m": 2.01, "duration": 10.0}), record_dt=0.01)
+    assert np.diff(chain.x[0], axis=-1).min() < 0  # the chain's segment went through zero length
+    light = reference.simulate(config.load("robot_crawling", {"m": 1.01, "duration": 10.0}), record_dt=0.01)
+    assert np.diff(light.x[0], axis=-1).min() > 0
+    heavy = config.load("robot_body_crawling", {"motor_mass": 2.0, "duration": 10.0})
+    zeta = heavy.c / (2 * np.sqrt(heavy.k * 2.01))
+    with pytest.raises(BodyUnstable, match=rf"folded at t = .* segment \d's front module .* {zeta:.3f}"):
+        reference.simulate(heavy)
+    ok = reference.simulate(config.load("robot_body_crawling", {"motor_mass": 1.0, "duration": 10.0}))
+    assert np.diff(ok.x[0], axis=-1).min() > 0
 
 
 def test_the_sensed_shear_is_the_legs_tangential_force_by_eq_2_4_and_2_5():
@@ -292,4 +318,4 @@ def test_a_graph_on_a_body_the_engine_loses_fails_naming_it(ros_domain, tmp_path
                           "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--json"],
                          capture_output=True, text=True, timeout=240)
     assert out.returncode != 0, out.stderr
-    assert "the MuJoCo body became unstable" in out.stderr and "arch = 2" in out.stderr, out.stderr
+    assert "the MuJoCo body folded" in out.stderr and "arch = 2" in out.stderr, out.stderr

@@ -11,6 +11,9 @@ Each physics step (`dt`):
    joints as generalized forces, held over the step;
 3. MuJoCo steps the body (the tendons' rest lengths hold the last written L(theta)).
 
+After the steps of an update, a body folded back on itself (a segment's front module not ahead
+of its rear one) stops the run (BodyUnstable), as a body MuJoCo cannot integrate does.
+
 `read` reports the chain's quantities (forward positions and velocities, mu, s, the lengths)
 and the body's heights and pitches. MuJoCo is deterministic for a model, a build and a thread
 count: the same writes give the same body bit for bit.
@@ -109,13 +112,15 @@ class MujocoBody:
             mj.mj_step(model, data)
             if data.warning[mj.mjtWarning.mjWARN_BADQACC].number:
                 # MuJoCo resets the state of a body it cannot integrate: never go on from that
+                p = self.params
                 raise BodyUnstable(
-                    f"the MuJoCo body became unstable at t = {t:.3f} s "
-                    f"(MuJoCo found a non-finite acceleration and reset it): a body this light "
-                    f"({self.params.module_mass:g} g a module) folds under arch = {self.params.arch:g} and "
-                    f"bending_stiffness = {self.params.bending_stiffness:g}; lower them, or dt")
+                    f"the MuJoCo body became unstable at t = {t:.3f} s (MuJoCo found a non-finite or huge "
+                    f"acceleration and reset it): its forces outgrow what a physics step of dt = {p.dt:g} s "
+                    f"integrates on modules of {p.module_mass:g} g (k = {p.k:g}, bending_stiffness = "
+                    f"{p.bending_stiffness:g}, arch = {p.arch:g}); lower them, or dt")
             if not self.line:
                 self.share = self._load_share()
+        self._check_folded()  # once per update: a fold grows over many steps, and the check costs 0.5 % of a tick
 
     def read(self) -> BodyReading:
         """The body now: forward positions and velocities, mu and s of every leg, the shear each segment
@@ -199,6 +204,24 @@ class MujocoBody:
         fz[1:] -= g * jz
         fz[:-1] += g * jz
         return fx, fz
+
+    def _check_folded(self) -> None:
+        """BodyUnstable once a segment's front module is no longer ahead of its rear one: the body has
+        folded back on itself, which no part of the model describes (eq. 2.5's lengths, the rod's
+        turns, the legs' grip), so nothing after it would mean anything."""
+        q = self.data.qpos[self.qx]
+        dx = q[1:] - q[:-1]
+        if (dx > 0).all():
+            return
+        k = int(np.argmin(dx))
+        p = self.params
+        zeta = p.c / (2.0 * np.sqrt(p.k * p.module_mass))
+        raise BodyUnstable(
+            f"the MuJoCo body folded at t = {self.data.time:.3f} s: segment {k}'s front module is {-dx[k]:.3g} cm "
+            "behind its rear one, and nothing in the model describes a body folded back on itself. A light body "
+            f"folds under a strong arch (arch = {p.arch:g}, bending_stiffness = {p.bending_stiffness:g}: lower them); "
+            f"heavy modules fold when their spring and damper (k = {p.k:g}, c = {p.c:g}) are underdamped (damping "
+            f"ratio c / (2 sqrt(k m)) = {zeta:.3f} at {p.module_mass:g} g a module: lower motor_mass or raise c)")
 
     def _segment_lengths(self) -> np.ndarray:
         """The centres' distances, from the joints' positions (current, not the last step's)."""
