@@ -66,6 +66,24 @@ def test_a_body_the_engine_loses_is_a_row_that_says_so(monkeypatch):
     assert body_study.mean_rows([row], "mass")[0]["lost"] == 1
 
 
+def test_a_point_s_mean_leaves_out_the_runs_the_engine_lost_and_counts_them():
+    def row(seed, speed, error=None):
+        return {"study": "mass", "body": "robot", "layout": "crawling", "motor_mass": 0.0, "lift": True, "slope": 0.0,
+                "step_height": 0.0, "seed": seed, "speed_cm_s": math.nan if error else speed,
+                "gait": "lost" if error else "crawling", "lift_cm": math.nan if error else 0.1, "on_step": False,
+                "error": error}
+
+    some = body_study.mean_rows([row(0, 0.1), row(1, 0.3), row(2, 0, "the MuJoCo body folded")], "mass")[0]
+    assert (some["speed_cm_s"], some["spread_cm_s"], some["gait"]) == (pytest.approx(0.2), pytest.approx(0.2), "crawling")
+    assert (some["seeds"], some["lost"], some["lift_cm"]) == (3, 1, 0.1)
+    every = body_study.mean_rows([row(0, 0, "folded"), row(1, 0, "folded")], "mass")[0]
+    assert math.isnan(every["speed_cm_s"]) and every["gait"] == "lost" and every["lost"] == 2
+    # a mass where every run was lost says nothing about the ranking: the sentence reads the others
+    table = _table(True, [0.01, 0.1, 1.0], [2.0, 1.0, 1.0], [1.0, 2.0, 3.0])
+    table[1].update(crawling_cm_s=math.nan, ratio=math.nan, robot_ranking=False)
+    assert "only for the light modules" in body_study.sentence("robot", table)
+
+
 def test_a_step_starts_ahead_of_the_head():
     plan = body_study.QUICK
     step = next(p for p in body_study.points(plan) if p["step_height"] > 0)

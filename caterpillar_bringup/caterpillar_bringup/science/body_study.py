@@ -134,21 +134,26 @@ def run(plan: Plan, workers: int | None = None, progress: bool = False) -> list[
 
 def mean_rows(rows: list[dict[str, Any]], study: str, **match: Any) -> list[dict[str, Any]]:
     """The rows of `study` that match, averaged over seeds: one per (body, layout, motor_mass,
-    lift, slope, step_height), with the mean speed, its spread over seeds, the gaits and the lift."""
+    lift, slope, step_height), with the mean speed, its spread over seeds, the gaits and the lift
+    of the runs the engine did not lose, and how many it lost (all lost: NaN, gait "lost")."""
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for r in rows:
         if r["study"] == study and all(r[k] == v for k, v in match.items()):
             key = (r["body"], r["layout"], r["motor_mass"], r["lift"], r["slope"], r["step_height"])
             groups.setdefault(key, []).append(r)
     out = []
-    for (body, layout, motor, lift, slope, step), rs in groups.items():
+    for (body, layout, motor, lift, slope, step), every in groups.items():
+        ok = [r for r in every if r["error"] is None]
+        ran, rs = bool(ok), ok or every
         speeds = np.array([r["speed_cm_s"] for r in rs])
         gaits = [r["gait"] for r in rs]
         out.append({"body": body, "layout": layout, "motor_mass": motor, "lift": lift, "slope": slope,
-                    "step_height": step, "speed_cm_s": float(speeds.mean()), "spread_cm_s": float(np.ptp(speeds)),
-                    "gait": max(set(gaits), key=gaits.count), "gaits": sorted(set(gaits)),
-                    "lift_cm": float(np.max([r["lift_cm"] for r in rs])), "seeds": len(rs),
-                    "on_step": sum(bool(r["on_step"]) for r in rs), "lost": sum(r["error"] is not None for r in rs)})
+                    "step_height": step, "speed_cm_s": float(speeds.mean()) if ran else math.nan,
+                    "spread_cm_s": float(np.ptp(speeds)) if ran else math.nan,
+                    "gait": max(set(gaits), key=gaits.count) if ran else "lost", "gaits": sorted(set(gaits)),
+                    "lift_cm": float(np.max([r["lift_cm"] for r in rs])) if ran else math.nan, "seeds": len(every),
+                    "on_step": sum(bool(r["on_step"]) for r in every),
+                    "lost": sum(r["error"] is not None for r in every)})
     return out
 
 
@@ -195,7 +200,7 @@ def sentence(body: str, table: list[dict[str, Any]]) -> str:
     at which module mass it flips: from the table, never assumed."""
     parts = []
     for lift in (True, False):
-        t = [r for r in table if r["lift"] == lift]
+        t = [r for r in table if r["lift"] == lift and math.isfinite(r["ratio"])]  # not where every run was lost
         if not t:
             continue
         holds = [r for r in t if r["robot_ranking"]]
@@ -284,23 +289,25 @@ def markdown(res: dict[str, Any]) -> str:
     plan = res["plan"]
     lines = ["# The paper's open question on the body with weight", "",
              f"Runs: {plan['duration']:g} s each, {plan['seeds']} seed(s) per point; speeds are means over the seeds. "
-             f"\"Can lift\": arch = {plan['lift_arch']:g}; \"cannot\": arch = 0. Figures: body_mass.png, body_terrain.png.",
+             f"\"Can lift\": arch = {plan['lift_arch']:g}; \"cannot\": arch = 0. Figures: body_mass.png, body_terrain.png. "
+             "A run the engine lost (the body folded or could not be integrated) is left out of its point's mean "
+             "and counted as lost.",
              ""]
     for body, b in res["bodies"].items():
         lines += [f"## {BODIES[body]['label'].capitalize()}", "", b["sentence"], "",
                   "| lift | module mass (g) | crawling (cm/s) | gait | inching (cm/s) | gait | inching/crawling "
-                  "| robot's ranking | mid-body lift (cm) |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "| robot's ranking | mid-body lift (cm) | runs lost |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for r in b["mass"]:
             lines.append(f"| {'yes' if r['lift'] else 'no'} | {r['module_mass']:.3g} | {r['crawling_cm_s']:.4f} | "
                          f"{r['crawling_gait']} | {r['inching_cm_s']:.4f} | {r['inching_gait']} | {r['ratio']:.2f} | "
-                         f"{'yes' if r['robot_ranking'] else 'no'} | {r['lift_cm']:.3f} |")
-        lines += ["", "| layout | slope (deg) | step (cm) | speed (cm/s) | gait | whole body on the step |",
-                  "| --- | --- | --- | --- | --- | --- |"]
+                         f"{'yes' if r['robot_ranking'] else 'no'} | {r['lift_cm']:.3f} | {r['lost']} |")
+        lines += ["", "| layout | slope (deg) | step (cm) | speed (cm/s) | gait | whole body on the step | runs lost |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
         for r in b["terrain"]:
             on = f"{r['on_step']}/{r['seeds']}" if r["step_height"] > 0 else ""
             lines.append(f"| {r['layout']} | {r['slope']:g} | {r['step_height']:g} | {r['speed_cm_s']:.4f} | "
-                         f"{r['gait']} | {on} |")
+                         f"{r['gait']} | {on} | {r['lost']} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -311,10 +318,17 @@ def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool
     plan = QUICK if quick else FULL
     if seeds:
         plan = Plan(**{**asdict(plan), "seeds": seeds})
-    outdir = Path(out)
-    outdir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows = run(plan, workers=workers, progress=progress)
+    return report(rows, plan, out, t0)
+
+
+def report(rows: list[dict[str, Any]], plan: Plan, out: str | Path, t0: float | None = None) -> dict[str, Any]:
+    """The study's outputs in `out` (figures, body.json, body.md) from its rows (`run`, or the rows
+    of a body.json), and its results; `t0` (perf_counter) is when the runs began."""
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter() if t0 is None else t0
     masses = {body: config.load(BODIES[body]["configs"]["crawling"], BODIES[body]["set"]).m for body in plan.bodies}
     res: dict[str, Any] = {"plan": asdict(plan), "rows": rows, "bodies": {}}
     for body in plan.bodies:
