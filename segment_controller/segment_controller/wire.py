@@ -24,6 +24,7 @@ UTF-8) decodes to None, which the nodes count as a malformed input and drop.
 
 from __future__ import annotations
 
+import functools
 import struct
 from typing import NamedTuple
 
@@ -246,6 +247,7 @@ def upgrade_body_state(data: bytes) -> bytes:
     return b"".join(parts)
 
 
+@functools.lru_cache(maxsize=16)  # a reader asks for every message; a recording has one such schema
 def schema_has_body_tail(schema_text: bytes | str) -> bool:
     """Whether a recording's BodyState schema (ros2msg text) has the BODY_STATE_TAIL fields."""
     text = schema_text.decode() if isinstance(schema_text, bytes) else schema_text

@@ -143,15 +143,15 @@ def mean_rows(rows: list[dict[str, Any]], study: str, **match: Any) -> list[dict
             groups.setdefault(key, []).append(r)
     out = []
     for (body, layout, motor, lift, slope, step), every in groups.items():
-        ok = [r for r in every if r["error"] is None]
-        ran, rs = bool(ok), ok or every
+        rs = [r for r in every if r["error"] is None]
+        # every run lost: a row of one lost run (NaN speed and lift, gait "lost") stands for the point
+        rs = rs or every[:1]
         speeds = np.array([r["speed_cm_s"] for r in rs])
         gaits = [r["gait"] for r in rs]
         out.append({"body": body, "layout": layout, "motor_mass": motor, "lift": lift, "slope": slope,
-                    "step_height": step, "speed_cm_s": float(speeds.mean()) if ran else math.nan,
-                    "spread_cm_s": float(np.ptp(speeds)) if ran else math.nan,
-                    "gait": max(set(gaits), key=gaits.count) if ran else "lost", "gaits": sorted(set(gaits)),
-                    "lift_cm": float(np.max([r["lift_cm"] for r in rs])) if ran else math.nan, "seeds": len(every),
+                    "step_height": step, "speed_cm_s": float(speeds.mean()), "spread_cm_s": float(np.ptp(speeds)),
+                    "gait": max(set(gaits), key=gaits.count), "gaits": sorted(set(gaits)),
+                    "lift_cm": float(np.max([r["lift_cm"] for r in rs])), "seeds": len(every),
                     "on_step": sum(bool(r["on_step"]) for r in every),
                     "lost": sum(r["error"] is not None for r in every)})
     return out
@@ -200,7 +200,8 @@ def sentence(body: str, table: list[dict[str, Any]]) -> str:
     at which module mass it flips: from the table, never assumed."""
     parts = []
     for lift in (True, False):
-        t = [r for r in table if r["lift"] == lift and math.isfinite(r["ratio"])]  # not where every run was lost
+        # not where every run of a layout was lost (its speed NaN)
+        t = [r for r in table if r["lift"] == lift and math.isfinite(r["crawling_cm_s"] + r["inching_cm_s"])]
         if not t:
             continue
         holds = [r for r in t if r["robot_ranking"]]

@@ -60,9 +60,13 @@ class Trajectory:
 
     def run(self, r: int) -> "Trajectory":
         """The r-th run alone (still with a run axis of length 1)."""
-        s = slice(r, r + 1)
+        return self.runs(r, r + 1)
+
+    def runs(self, start: int, stop: int) -> "Trajectory":
+        """Runs start..stop-1 alone."""
+        s = slice(start, stop)
         pick = lambda a: None if a is None else a[s]  # noqa: E731
-        return Trajectory([self.configs[r]], self.t, self.x[s], self.theta[s], self.alpha[s],
+        return Trajectory(self.configs[s], self.t, self.x[s], self.theta[s], self.alpha[s],
                           self.final_x[s], self.final_v[s], self.final_theta[s], pick(self.tension_sq),
                           pick(self.z), pick(self.pitch))
 
@@ -197,23 +201,24 @@ def simulate_body(configs: ModelConfig | Sequence[ModelConfig], duration: float 
         body.start(np.array([osc.resting_length1(th, p) for th in theta]))
 
         def sample(j: int) -> None:
-            reading = body.read()  # its heights are the modules' lowest points: the centres are a radius up
+            # the reading's heights are the modules' lowest points: the centres are a radius up
             xs[r, j], zs[r, j], pitches[r, j], ths[r, j] = (reading.position, reading.height + cfg.module_radius,
                                                             reading.pitch, theta)
 
+        reading = body.read()  # one reading a tick: the sample of tick n and the shears its oscillators step on
         sample(0)
         for n in range(n_ticks):
-            shear = body.read().segment_shear
+            shear = reading.segment_shear
             L = np.array([osc.resting_length1(th, p) for th in theta])
             theta = [osc.step1(theta[k], theta[k - 1] if k > 0 else None, theta[k + 1] if k < K - 1 else None,
                                float(shear[k]), cfg.control_dt, p, coeffs[k]) for k in range(K)]
             body.write(L)
             body.update(cfg.control_dt)
+            reading = body.read()
             if (n + 1) % every == 0:
                 sample((n + 1) // every)
             if bar is not None and (n + 1) % 100 == 0:
                 bar.update(100)
-        reading = body.read()
         final_x[r], final_v[r], final_theta[r] = reading.position, reading.velocity, theta
     if bar is not None:
         bar.close()

@@ -76,6 +76,7 @@ PLANS = {("chain", False): FULL, ("chain", True): QUICK, ("mujoco", False): MUJO
 # the robot of fig. 7 on each plant, by its role in the results: on MuJoCo the robot's own body
 ROBOTS = {"chain": {"robot_crawling": "robot_crawling", "robot_inching": "robot_inching"},
           "mujoco": {"robot_crawling": "robot_body_crawling", "robot_inching": "robot_body_inching"}}
+ROBOT_TITLE = {"chain": "the 4-segment robot model (eq. 3.1)", "mujoco": "the robot's body in MuJoCo"}  # fig. 7's
 
 
 @functools.cache
@@ -146,7 +147,7 @@ def simulate_groups(groups: dict[str, list[config.ModelConfig]], record_dt: floa
     traj = simulate_runs([c for group in groups.values() for c in group], record_dt, progress, client)
     out, r0 = {}, 0
     for key, group in groups.items():
-        out[key] = reference.concat([traj.run(r) for r in range(r0, r0 + len(group))])
+        out[key] = traj.runs(r0, r0 + len(group))
         r0 += len(group)
     return out
 
@@ -403,7 +404,7 @@ def crawl_vs_inch(path: Path, quick: bool = False, progress: bool = False, durat
     return path
 
 
-def fig7(trajs: dict[str, Any], seeds: int, path: Path, title: str = "the 4-segment robot model (eq. 3.1)") -> None:
+def fig7(trajs: dict[str, Any], seeds: int, path: Path, title: str = ROBOT_TITLE["chain"]) -> None:
     """Figure 7 to `path`: the robot model crawling and inching, distance and phase differences, per reading."""
     plt = figures.pyplot()
     fig, ax = plt.subplots(3, len(trajs), figsize=(5.5 * len(trajs), 9), squeeze=False, sharex=True)
@@ -565,8 +566,9 @@ def main(out: str, quick: bool = False, seeds: int | None = None, progress: bool
         crawl_vs_inch(outdir / "crawl_vs_inch.gif", quick=plan.duration < FULL.duration, progress=progress,
                       duration=min(40.0, plan.duration), plant=plan.plant, client=client)
     (outdir / "results.json").write_text(json.dumps(res, indent=1))
-    (outdir / "results.md").write_text(markdown(res))
-    print(markdown(res))
+    text = markdown(res)
+    (outdir / "results.md").write_text(text)
+    print(text)
     print(f"wrote {outdir}/ in {res['wall_time_s']:.1f} s")
     return res
 
@@ -588,8 +590,7 @@ def _experiments(plan: Plan, rds: dict[str, dict[str, Any]], outdir: Path, res: 
     res["converged"] = all(a["drift_rad"] < 0.05 and a["phase_lag_spread_rad"] < 0.1
                            for r in res["readings"].values() for a in {**r["models"], **r["robot"]}.values())
     fig4(model_trajs, plan.seeds, outdir / "fig4.png", suffix)
-    fig7(robot_trajs, plan.seeds, outdir / "fig7.png",
-         "the 4-segment robot model (eq. 3.1)" if plan.plant == "chain" else "the robot's body in MuJoCo")
+    fig7(robot_trajs, plan.seeds, outdir / "fig7.png", ROBOT_TITLE[plan.plant])
     fig9(sweeps, outdir / "fig9.png", suffix)
     fig_scale(scan, config.RESCALED_FEEDBACK_SCALE, outdir / "scale_scan.png")
     res["map"] = run_map(plan, outdir, progress, client)
