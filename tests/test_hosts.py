@@ -160,7 +160,8 @@ def test_a_node_of_another_run_is_never_integrated_and_fails_naming_the_run(ros_
 
 
 @pytest.mark.ros
-def test_the_plant_names_the_nodes_it_never_saw(ros_domain, tmp_path):
+def test_the_plant_is_never_activated_without_every_node_and_the_launcher_names_those_it_never_saw(
+        ros_domain, tmp_path):
     run = tmp_path / "run.yaml"
     out = subprocess.run([EXE, "launch", "--config", "model_ii", "--masses", "6", "--duration", "2",
                           "--domain", str(ros_domain), "--run-file", str(run), "--part", "plant", "--part", "monitor",
@@ -170,6 +171,8 @@ def test_the_plant_names_the_nodes_it_never_saw(ros_domain, tmp_path):
     line = out.stderr.strip().splitlines()[-1]
     assert "never saw nodes /caterpillar/segment_3, /caterpillar/segment_4" in line, out.stderr
     assert "after 6 s" in line and "segment_2," not in line.split("never saw")[1]
+    plant = (tmp_path / "a" / "plant.log").read_text()
+    assert "configured: 6 masses" in plant and "active at tick" not in plant, plant  # configured, never driven
 
 
 # ---------------------------------------------------------------------- simulated hosts

@@ -23,7 +23,7 @@ ROSDEP_KEY = {
     "cma": "python3-cma-pip", "mujoco": "python3-mujoco-pip",
 }
 ROS_PACKAGES = {"rclpy", "caterpillar_msgs", "std_msgs", "diagnostic_msgs", "visualization_msgs", "geometry_msgs",
-                "rosgraph_msgs", "rcl_interfaces", "builtin_interfaces", *PACKAGES}
+                "rosgraph_msgs", "rcl_interfaces", "builtin_interfaces", "lifecycle_msgs", *PACKAGES}
 
 
 def third_party_imports(pkg: str) -> dict[str, str]:

@@ -7,6 +7,7 @@ which one it is:
     backend.write(L)         command resting lengths, held until the next write
     backend.update(dt)       let dt seconds of the body pass (simulate, or wait for the robot)
     backend.read()           sensed shear per segment and the body state
+    backend.rest()           the safe state: the motors unwound to rest (a simulation holds still)
     backend.hardware_id      what it drives (for /diagnostics)
     backend.link_stats()     counters of the link to the hardware ({} for a simulation)
 
@@ -76,6 +77,11 @@ class PlantBackend(Protocol):
     def set_alpha(self, mass: int, alpha: float) -> float:
         """Set the grip coefficient alpha of mass `mass` and return the previous one; ParameterError where it
         cannot be set."""
+
+    def rest(self) -> str:
+        """Put the body in its safe state and say where it is: the robot's motors unwound to their
+        rest angle (the segments at full length, no tension in the tendons); a simulated body
+        holds still, its time passing only in `update`."""
 
     def link_stats(self) -> dict[str, int]:
         """Counters of the link to the hardware ({} for a simulation)."""
@@ -147,6 +153,10 @@ class SimulatedChain:
         self.alpha = self.alpha.copy()
         self.alpha[0, mass] = alpha
         return previous
+
+    def rest(self) -> str:
+        """Nothing moves: the simulated chain advances only in `update`."""
+        return "the simulated chain holds still"
 
     def link_stats(self) -> dict[str, int]:
         """{}: a simulation has no link."""

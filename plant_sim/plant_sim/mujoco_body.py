@@ -162,6 +162,10 @@ class MujocoBody:
         self.alpha[0, mass] = alpha
         return previous
 
+    def rest(self) -> str:
+        """Nothing moves: the body's time passes only in `update`."""
+        return "the simulated body holds still"
+
     def link_stats(self) -> dict[str, int]:
         """{}: a simulation has no link."""
         return {}

@@ -16,6 +16,15 @@ lengths L(theta(n)) held, and publishes the shears and the clock of tick n+1.
 At `duration` it publishes the last state and exits 0. A phase missing for
 longer than `input_timeout` is reported (which topic, which tick): exit 3.
 
+A managed (lifecycle) node: unconfigured at start; configure reads the parameters and opens
+and checks the backend; activate starts the loop below; deactivate stops it and puts the body
+at rest (the robot's motors unwound; the link stays); cleanup closes the backend; shutdown
+rests and closes from any state. A fault of the running body (a lost board, a body the engine
+lost, a stall) goes through error processing: at rest as far as the fault allows, the reason
+on /diagnostics (ERROR), then Finalized, and the process exits with the fault's status. The
+launcher configures it, and activates it once every node of the run is on the graph;
+`autostart:=true` makes it do both itself.
+
 Realtime: a wall-clock timer at 1 / control_dt; the latest resting lengths are
 used; late and missed ticks are counted and published; `duration` is wall time.
 With backend:=serial a board that stops answering ends the run (exit 5), unless
@@ -35,11 +44,12 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
+from lifecycle_msgs.msg import State
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import ColorRGBA
@@ -84,6 +94,25 @@ STALE_TICKS = 5  # real time: an input older than this many control periods coun
 
 
 
+def guard_change_state(node: LifecycleNode) -> None:
+    """Refuse a change_state request for a transition that does not exist, instead of dying of it
+    (rclpy raises inside spin for an unknown transition id; by label it refuses cleanly)."""
+    service = node._service_change_state  # rclpy's own service: its callback is wrapped, nothing else
+    inner = service.callback
+
+    def guarded(request, response):
+        try:
+            return inner(request, response)
+        except Exception as exc:
+            t = request.transition
+            node.get_logger().warning(f"refused change_state to transition {t.id} {t.label!r}: {exc}",
+                                      throttle_duration_sec=1.0)
+            response.success = False
+            return response
+
+    service.callback = guarded
+
+
 class PlantFailure(CaterpillarError, RuntimeError):
     """The plant cannot go on (a stall, a lost segment, the hardware); `code` is its exit status."""
 
@@ -104,14 +133,26 @@ class TickTiming:
         self.max = 0.0
         self.t0: float | None = None  # monotonic time of the first tick
         self.prev: float | None = None
+        self.paused_at: float | None = None  # deactivated since then
         self.link_down_ticks = 0  # ticks with the hardware link down
         self.stale_input_ticks = 0  # ticks on an input older than STALE_TICKS periods
+
+    def pause(self, now: float) -> None:
+        """The loop stops (deactivated) at monotonic time `now`."""
+        self.paused_at = now
+
+    def resume(self, now: float) -> None:
+        """The loop starts again at `now`: the next callback is not late, and the pause is not run time."""
+        if self.t0 is not None and self.paused_at is not None:
+            self.t0 += now - self.paused_at
+        self.paused_at = None
+        self.prev = None
 
     def beat(self, now: float) -> None:
         """A control callback at monotonic time `now`."""
         if self.t0 is None:
             self.t0 = now
-        else:
+        elif self.prev is not None:
             interval = now - self.prev
             self.jitter.append(abs(interval - self.dt))
             self.max = max(self.max, self.jitter[-1])
@@ -128,17 +169,48 @@ class TickTiming:
                 "jitter_max_ms": float(self.max * 1e3)}
 
 
-class PlantNode(Node):
+class PlantNode(LifecycleNode):
     """The body on the graph: one backend (the simulated chain or the robot's board), its shears out
-    and the segments' phases in, in lockstep or in real time (the module docstring)."""
+    and the segments' phases in, in lockstep or in real time (the module docstring). A managed node:
+    `configure` reads the parameters and opens and checks the backend, `activate` starts the loop,
+    `deactivate` stops it and puts the body at rest, a fault goes through error processing."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("plant", **kwargs)
         for name, default in PARAMETERS:
             self.declare_parameter(name, default)
-        s = self.settings = PlantSettings.from_parameters(lambda name: self.get_parameter(name).value,
-                                                          self.get_namespace())
-        self.backend = make_backend(s)
+        self.backend = None
+        self.settings: PlantSettings | None = None
+        self.active = False
+        self.finalized = False  # the node reached Finalized: its process ends
+        self.failure: PlantFailure | None = None  # the fault that ended the run (its exit code), if any
+        self.complete = False
+        self.mode = "lockstep"
+        self.reported = False
+        self.published: collections.Counter = collections.Counter()
+        self.drops = inputs.Drops()
+        self.refused_grips = 0
+        self._entities: list = []  # what configure made and cleanup destroys
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        guard_change_state(self)
+        if self.get_parameter("autostart").value:
+            if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+                self.trigger_activate()
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read the parameters and open and check the backend (the serial port's handshake, the
+        simulated body); a bad parameter or an unreachable board fails the transition, named on stderr."""
+        try:
+            s = PlantSettings.from_parameters(lambda name: self.get_parameter(name).value, self.get_namespace())
+            backend = make_backend(s)
+        except (ParameterError, HardwareError) as exc:
+            code = runtime.EXIT_USAGE if isinstance(exc, ParameterError) else EXIT_HARDWARE
+            self.failure = PlantFailure(str(exc), code)
+            self.get_logger().error(f"configure failed: {exc}")
+            print(f"error: {exc}", file=sys.stderr, flush=True)
+            return TransitionCallbackReturn.FAILURE
+        self.settings, self.backend, self.failure = s, backend, None
         self.n, self.K, self.run_id, self.dt, self.mode = s.n, s.n - 1, s.run_id, s.control_dt, s.mode
         self.duration, self.n_ticks = s.duration, s.n_ticks
         self.timeout, self.discovery_timeout, self.startup_timeout = (s.input_timeout, s.discovery_timeout,
@@ -148,16 +220,112 @@ class PlantNode(Node):
                                                                         s.expect_monitors)
         self.expect_nodes = list(s.expect_nodes)
         self.max_length = s.chain.max_length
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._make_interfaces()
         self._init_state()
+        self._make_interfaces()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(WATCH_PERIOD, self._watch, clock=steady)
-        # once a second in both modes: the run's state (other hosts' launchers follow the plant by it)
-        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self._entities += [self.create_timer(WATCH_PERIOD, self._watch, clock=steady),
+                           # once a second in every state but unconfigured: the run's state (other hosts'
+                           # launchers follow the plant by it)
+                           self.create_timer(1.0, self._publish_diagnostics, clock=steady)]
         if self.mode == "realtime":
             self.period = PeriodClock(self.dt)
-            self.create_timer(self.dt, self._realtime_tick, clock=steady)
+            self._entities.append(self.create_timer(self.dt, self._realtime_tick, clock=steady))
+        self.get_logger().info(f"configured: {self.n} masses on {backend.hardware_id}, {self.mode}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start the loop: the body is driven once the graph is complete (from now, within the discovery timeout)."""
+        now = time.monotonic()
+        self.active = True
+        self.t_start = self.last_progress = now
+        if self.mode == "realtime":  # a pause is not a run of missed ticks: the period's grid starts again
+            self.period = PeriodClock(self.dt)
+            self.timing.resume(now)
+        self.get_logger().info(f"active at tick {self.tick}")
+        self._publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the loop and put the body at rest (the link stays open); a fault goes on to error processing."""
+        if self.failure is not None:
+            return TransitionCallbackReturn.ERROR
+        self.active = False
+        if self.mode == "realtime":
+            self.timing.pause(time.monotonic())
+        self.get_logger().info(f"inactive at tick {self.tick}: {self._rest()}")
+        self._publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Close the backend and destroy what configure made: unconfigured, the parameters may change."""
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """From any state: the body at rest, the backend closed; the process then ends."""
+        if self.active:
+            self.active = False
+            self.get_logger().info(f"shutting down at tick {self.tick}: {self._rest()}")
+        self._release()
+        self.finalized = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Error processing: the body at rest as far as the fault allows, why on /diagnostics (ERROR),
+        the backend closed, then Finalized: the process ends with the fault's exit status."""
+        if self.failure is None:  # an exception in a transition (rclpy swallows it): name that much
+            self.failure = PlantFailure(f"{self.get_fully_qualified_name()}: an error in a transition from "
+                                        f"{state.label}", runtime.EXIT_USAGE)
+        self.active = False
+        rest = self._rest()
+        if self.backend is not None:
+            self._publish_status(DiagnosticStatus.ERROR, f"error: {self.failure}; {rest}",
+                                 {"run_id": self.run_id, "state": "error", "ticks": self.tick})
+        self.get_logger().warning(f"error processing at tick {getattr(self, 'tick', 0)}: {rest}")
+        self._release()
+        self.finalized = True
+        return TransitionCallbackReturn.FAILURE
+
+    def fail(self, failure: PlantFailure) -> None:
+        """A fault of the running body (raised out of a callback): error processing (`on_error`)
+        through the deactivate transition, whose callback returns ERROR for it."""
+        self.failure = failure
+        if self.active:
+            self.trigger_deactivate()
+        elif not self.finalized:
+            self.on_error(LifecycleState(state_id=State.PRIMARY_STATE_INACTIVE, label="inactive"))
+
+    def end(self) -> None:
+        """However the process ends (the run complete, Ctrl-C, SIGTERM): the shutdown transition, unless
+        the node is Finalized already."""
+        if not self.finalized:
+            try:
+                self.trigger_shutdown()
+            except Exception as exc:  # a context already shut down: rest and close without the state machine
+                self.get_logger().warning(f"shutdown transition failed ({exc}); closing the backend")
+                self.on_shutdown(LifecycleState(state_id=State.PRIMARY_STATE_FINALIZED, label="finalized"))
+
+    def exit_status(self) -> int:
+        """The process's exit status: the fault's (a failed configure, error processing), else 0."""
+        return self.failure.code if self.failure is not None else 0
+
+    def _rest(self) -> str:
+        """The backend's safe state (backend.rest), once it has driven the body; what was done."""
+        if self.backend is None or not getattr(self, "started", False):
+            return "the body was not driven yet"
+        return self.backend.rest()
+
+    def _release(self) -> None:
+        """Close the backend and destroy the publishers, subscriptions, timers and services of configure."""
+        if self.backend is not None:
+            self.backend.close()
+        self.backend = None
+        for entity in self._entities:
+            for destroy in (self.destroy_timer, self.destroy_subscription, self.destroy_publisher,
+                            self.destroy_service):
+                if destroy(entity):
+                    break
+        self._entities = []
 
     def _make_interfaces(self) -> None:
         """The publishers, subscriptions and the set_grip service (topics in the module docstring)."""
@@ -174,16 +342,18 @@ class PlantNode(Node):
         self.marker_pub = self.create_publisher(MarkerArray, "body/markers", MARKER_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.mode == "lockstep" else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(SetGrip, "set_grip", self._on_set_grip)
-        if self.expect_monitors:
-            self.ready_sub = self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.set_grip = self.create_service(SetGrip, "set_grip", self._on_set_grip)
+        self.ready_sub = self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10) if (
+            self.expect_monitors) else None
+        self._entities += [*self.shear_pubs, *self.phase_subs, self.state_pub, self.marker_pub, self.diag_pub,
+                           self.set_grip] + [e for e in (self.clock_pub, self.ready_sub) if e is not None]
         own = [s.topic_name for s in self.phase_subs] + [p.topic_name for p in self.shear_pubs] + [
             self.state_pub.topic_name, self.marker_pub.topic_name] + ([self.clock_pub.topic_name] if self.clock_pub else [])
         self.watch = inputs.PublisherWatch(own)
 
     def _init_state(self) -> None:
         """The run's state before its first tick: counters, the inputs heard, the real-time timing."""
-        self.published: collections.Counter = collections.Counter()  # per topic, reported at the end
+        self.published = collections.Counter()  # per topic, reported at the end
         self.tick = 0
         self.complete = False  # the run reached `duration`: the spin loop ends (not an exception: rclpy logs those)
         self.started = False
@@ -195,7 +365,6 @@ class PlantNode(Node):
         self.heard: set[int] = set()  # segments a phase of this run came from
         self.drops = inputs.Drops()  # refused inputs by reason (foreign: another run's), on /diagnostics
         self.refused_grips = 0
-        self.reported = False  # the end-of-process counts are printed (report)
         self._next_graph_check = 0.0
         self._next_waiting_status = 0.0
         self.t_start = time.monotonic()
@@ -272,6 +441,8 @@ class PlantNode(Node):
                     self.ready_monitors.add(status.name[:-len(": ready")])
 
     def _watch(self) -> None:
+        if not self.active:
+            return
         now = time.monotonic()
         if self.ready:  # running: every topic once a second, a share per watch (no burst between two ticks)
             self._check_graph(now, self.watch.share(GRAPH_CHECK_SHARES, runtime.graph_nodes(self, now), now))
@@ -352,7 +523,7 @@ class PlantNode(Node):
         self.latest[k] = (msg.theta, msg.resting_length)
         self.latest_at[k] = time.monotonic()
         self.heard.add(k)
-        if self.mode == "lockstep" and self.ready:
+        if self.mode == "lockstep" and self.ready and self.active:
             self._lockstep()
 
     def _on_set_grip(self, req: SetGrip.Request, res: SetGrip.Response) -> SetGrip.Response:
@@ -369,9 +540,12 @@ class PlantNode(Node):
         return res
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        if self.backend is None:  # unconfigured: anything goes, configure checks it
+            return SetParametersResult(successful=True)
         for p in params:
             if p.name != "alpha":
-                return SetParametersResult(successful=False, reason=f"{p.name} cannot change while running")
+                return SetParametersResult(successful=False, reason=f"{p.name} cannot change once configured "
+                                                                    "(cleanup first)")
             values = list(p.value)
             if len(values) != self.n:
                 return SetParametersResult(successful=False,
@@ -422,7 +596,7 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ realtime
     def _realtime_tick(self) -> None:
-        if self.complete or not self.ready or len(self.latest) < self.K:
+        if self.complete or not self.active or not self.ready or len(self.latest) < self.K:
             return
         now = time.monotonic()
         rt = self.timing
@@ -484,7 +658,8 @@ class PlantNode(Node):
     def _publish_diagnostics(self) -> None:
         """The run's state once a second and at the end: run id, tick, state, the refused inputs,
         and in real time the control loop's late and missed ticks and jitter."""
-        state = "complete" if self.complete else ("running" if self.ready else "waiting")
+        state = "complete" if self.complete else ("inactive" if not self.active else
+                                                  "running" if self.ready else "waiting")
         stats = {"run_id": self.run_id, "state": state}
         if self.mode == "realtime":
             stats.update(self.realtime_stats())
@@ -545,8 +720,9 @@ class PlantNode(Node):
             self.published[self.marker_pub.topic_name] += 1
 
     def destroy_node(self) -> None:
-        """Close the backend (the serial port, with the robot), then destroy the node."""
-        self.backend.close()  # the serial port; the board then holds or relaxes on its command timeout
+        """The shutdown transition unless Finalized (the body at rest, the serial port closed), then
+        destroy the node."""
+        self.end()
         super().destroy_node()
 
     def flush(self, timeout: float = 2.0) -> None:
@@ -585,9 +761,10 @@ STOP = runtime.STOP  # set by SIGINT / SIGTERM: the spin loop ends between callb
 
 
 def main(args=None) -> None:
-    """The `plant_node` console entry (and `python -m plant_sim.node`): run the plant node until the run is complete or
-    stopped; exit 0, the PlantFailure's code, EXIT_USAGE for a bad parameter or EXIT_HARDWARE when the robot's board
-    cannot be reached at start."""
+    """The `plant_node` console entry (and `python -m plant_sim.node`): the managed plant node, until it
+    is Finalized, its run complete or it is stopped; exit 0, the PlantFailure's code (error processing),
+    or a failed configure's: EXIT_USAGE for a bad parameter, EXIT_HARDWARE when the robot's board cannot
+    be reached."""
     from rclpy.utilities import remove_ros_args
 
     argv = sys.argv if args is None else args
@@ -597,28 +774,23 @@ def main(args=None) -> None:
     code = 0
     try:
         with runtime.ros_context(argv, STOP):
-            try:
-                node = PlantNode()
-            except HardwareError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                sys.exit(EXIT_HARDWARE)
-            except ParameterError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                sys.exit(runtime.EXIT_USAGE)
+            node = PlantNode()
             ex = runtime.make_executor(opts.executor)
             ex.add_node(node)
             try:
-                runtime.spin(ex, done=lambda: node.complete, stop=STOP)  # not ex.spin(): it swallows exceptions
+                runtime.spin(ex, done=lambda: node.complete or node.finalized, stop=STOP)
                 if node.complete:
                     node.finish()
             except PlantFailure as exc:
+                node.fail(exc)  # error processing: the body at rest, why on /diagnostics
                 node.get_logger().error(str(exc))
-                print(f"error: {exc}", file=sys.stderr, flush=True)
-                code = exc.code
+                print(f"error: {exc}", file=sys.stderr, flush=True)  # the last word: the launcher reports it
             finally:
                 bound = runtime.bound_shutdown()
+                node.end()  # the shutdown transition: the body at rest, the backend closed
+                code = node.exit_status()
                 node.report()
-                runtime.end_nodes([node], code, bound)  # the backend is closed first (destroy_node)
+                runtime.end_nodes([node], code, bound)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     sys.exit(code)

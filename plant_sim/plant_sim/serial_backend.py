@@ -30,6 +30,8 @@ from .backend import BodyReading
 from .errors import CaterpillarError, ParameterError
 
 RATE_MAX = 60.0  # rad/s
+REST_TIMEOUT = 1.0  # s: how long `rest` commands the rest angles at most (the full 6-rad range takes 0.1 s)
+REST_TOLERANCE = 0.05  # rad: the sensed angles are at rest within this
 UNSENT_LIMIT = 4096  # bytes, 150 four-segment commands (1.5 s at 100 Hz): a board that leaves them is not reading
 
 
@@ -400,6 +402,29 @@ class SerialBackend:
         return BodyReading(t=self.t, segment_shear=shear, position=self.positions.copy(), velocity=nan_m.copy(),
                            alpha=self.alpha.copy(), friction_coefficient=nan_m.copy(),
                            friction_force=np.concatenate([shear, [np.nan]]), length=L, resting_length=L)
+
+    def rest(self, timeout: float = REST_TIMEOUT, tolerance: float = REST_TOLERANCE) -> str:
+        """Command the rest angles (0 rad, or the nearest the calibration allows: every segment at
+        full length, no tension in its tendon), rate-limited as every command, until the sensed
+        angles are within `tolerance` rad of them or `timeout` s have passed; say which. A link
+        that is down cannot be commanded: the board's own command timeout then holds or relaxes."""
+        c = self.cal
+        target = np.clip(0.0, c.angle_min, c.angle_max)
+        L = np.asarray(c.L_bar) - np.asarray(c.radius) * target
+        deadline = time.monotonic() + timeout
+        try:
+            while True:
+                self.write(L)
+                self.poll()
+                error = np.abs(np.array(self.sensor.angles) - target).max() if self.sensor else np.inf
+                if error <= tolerance:
+                    return f"motors at rest on {self.port_name} (within {error:.3f} rad)"
+                if time.monotonic() > deadline:
+                    return (f"motors commanded to rest on {self.port_name}, {error:.3f} rad from it after "
+                            f"{timeout:g} s")
+                time.sleep(0.01)
+        except HardwareError as exc:
+            return f"motors not commanded to rest ({exc}): the board's command timeout holds or relaxes them"
 
     def set_alpha(self, mass: int, alpha: float) -> float:
         """Refused with ParameterError: the robot's grip is mechanical (tape on the prolegs)."""

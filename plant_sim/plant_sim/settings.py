@@ -38,6 +38,7 @@ PARAMETERS: tuple[tuple[str, Any], ...] = (
     ("link_timeout", 0.5),  # serial: s without a sensor report after which the board is lost
     ("run_id", ""),  # messages of another run (same domain) are dropped
     ("expect_nodes", [""]),  # the other nodes of the run (fully qualified names); default: the segments
+    ("autostart", False),  # configure and activate itself (else a lifecycle manager does: the launcher)
 )
 
 

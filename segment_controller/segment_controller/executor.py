@@ -115,6 +115,8 @@ class WaitSetExecutor(Executor):
                 self._next_events = now + self.event_period
                 self._poll_events()
             self._next_slow = time.monotonic() + self.slow_period
+            if self._dirty:  # a service made or destroyed entities (a managed node's configure, cleanup)
+                self._rebuild()
         wait = self.slow_period if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, self.slow_period)
         ws = self._fast
         ws.clear_entities()

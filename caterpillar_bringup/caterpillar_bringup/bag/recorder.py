@@ -1,7 +1,7 @@
 """The recorder node: serialized messages to MCAP in the rosbag2 layout.
 
-It finds topics on the graph (every /caterpillar topic and /clock by default,
-or --topics / --regex), subscribes raw with a QoS that matches the publishers
+It finds topics on the graph (every /caterpillar topic but the plant's lifecycle
+transitions, and /clock, by default, or --topics / --regex), subscribes raw with a QoS that matches the publishers
 (reliable and transient-local where they are, deep history), and writes the
 bytes as they came: log time = receive time on the node's clock, publish time
 = the sender's source timestamp. Chunks are closed every `flush_period`
@@ -28,7 +28,9 @@ from ..inspect_graph import InspectError, message_class
 from .errors import BagError
 from .writer import INFINITE, BagWriter
 
-DEFAULT_REGEX = r"^(/caterpillar/.*|/clock)$"
+# the run's topics; not the plant's lifecycle transitions (rcl publishes them, volatile, from before
+# any recorder is there: a recording could not hold them all)
+DEFAULT_REGEX = r"^(/caterpillar/(?!plant/transition_event$).*|/clock)$"
 
 
 def _duration(d) -> dict:

@@ -36,6 +36,8 @@ class _Done:
 
     def __call__(self) -> bool:
         plant = self.plant
+        if plant is not None and plant.finalized:  # shut down, or its error processing is done
+            return True
         if plant is None or not plant.complete:
             return False
         if plant.mode != "lockstep":
@@ -68,12 +70,9 @@ def main(args=None) -> None:
             try:
                 plant = plant_node.PlantNode() if opts.plant else None
                 segments = [segment_node.SegmentNode(k) for k in indices]
-            except (ParameterError, plant_node.ParameterError) as exc:
+            except ParameterError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 sys.exit(runtime.EXIT_USAGE)
-            except plant_node.HardwareError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                sys.exit(plant_node.EXIT_HARDWARE)
             ex = runtime.make_executor(opts.executor)
             for node in ([plant] if plant else []) + segments:
                 ex.add_node(node)
@@ -82,6 +81,7 @@ def main(args=None) -> None:
                 if plant and plant.complete:
                     plant.finish()
             except plant_node.PlantFailure as exc:
+                plant.fail(exc)  # error processing: the body at rest, why on /diagnostics
                 # a hosted segment stuck at an earlier tick, missing an input, is the root of the plant's
                 # timeout (as the launcher reports across processes)
                 stuck = segment_node.earliest_stall([n for n in segments if n.tick < plant.tick]) if (
@@ -104,6 +104,8 @@ def main(args=None) -> None:
                 for node in segments:
                     node.finish()
                 if plant:
+                    plant.end()  # the shutdown transition: the body at rest, the backend closed
+                    code = code or plant.exit_status()
                     plant.report()
                 runtime.end_nodes(segments + ([plant] if plant else []), code, bound)
     except (KeyboardInterrupt, ExternalShutdownException):

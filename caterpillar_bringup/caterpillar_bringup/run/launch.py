@@ -39,6 +39,7 @@ from ..science import analysis, reference
 from ..science.config import BODY_PARAMETERS, ModelConfig
 from . import registry
 from .errors import DiscoveryFailed, InputMissing, LaunchError, NodeFailed, PlantLost, RunFailed
+from .lifecycle import PlantLifecycle
 from .options import MAX_DOMAIN, RunOptions
 from .runfile import NAMESPACE, Discovery, Part, RunSpec, all_parts, segment_name
 
@@ -716,10 +717,15 @@ def _supervise(spec: RunSpec, children: list[Child], monitor: "Monitor", env: di
     with the first cause. True if `stop` ended it early."""
     where = f" on {env.get('CATERPILLAR_HOST') or socket.gethostname()}" if not has_plant else ""
     t_wall0 = None
+    # the plant is a managed node: configured at once, activated when every node of the run is there
+    manager = PlantLifecycle(monitor, f"{NAMESPACE}/plant", spec.node_names(), spec.discovery_timeout,
+                             t_launch) if has_plant else None
     while True:
         if stop is not None and stop.is_set():
             return True
         if has_plant:
+            if manager.state not in ("active", "failed"):
+                manager.step()
             code = children[0].proc.poll()
             if code is not None:
                 if code != 0:

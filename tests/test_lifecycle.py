@@ -1,0 +1,126 @@
+"""The plant as a managed (lifecycle) node: driven through the standard lifecycle_msgs services and
+topic that `ros2 lifecycle get/set/list` use, from this process, against a real plant process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+pytestmark = pytest.mark.ros
+
+PLANT = "/caterpillar/plant"
+
+
+def start_plant(tmp_path, domain: int, **params) -> subprocess.Popen:
+    """A plant process alone (no segments): 4 masses of Model ii, its parameters from a file."""
+    values = {"masses": 4, "alpha": [10.0, 0.0, 10.0, 10.0], "run_id": "lifecycle", **params}
+    path = tmp_path / "plant.yaml"
+    path.write_text(yaml.safe_dump({f"{PLANT}": {"ros__parameters": values}}))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    return subprocess.Popen([sys.executable, "-m", "plant_sim.node", "--ros-args", "-r", "__ns:=/caterpillar",
+                             "--params-file", str(path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+class LifecycleCli:
+    """What `ros2 lifecycle` calls: get_state, get_available_transitions, change_state, and the
+    transition_event topic, on node `node` through `probe`."""
+
+    def __init__(self, probe, node: str = PLANT) -> None:
+        from lifecycle_msgs.msg import TransitionEvent
+        from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+
+        self.probe, self.ChangeState = probe, ChangeState
+        self.get = probe.node.create_client(GetState, f"{node}/get_state")
+        self.transitions = probe.node.create_client(GetAvailableTransitions, f"{node}/get_available_transitions")
+        self.change = probe.node.create_client(ChangeState, f"{node}/change_state")
+        self.events: list[tuple[str, str]] = []
+        probe.node.create_subscription(TransitionEvent, f"{node}/transition_event",
+                                       lambda e: self.events.append((e.start_state.label, e.goal_state.label)), 10)
+        probe.spin_until(lambda: all(c.service_is_ready() for c in (self.get, self.transitions, self.change)), 30)
+
+    def state(self) -> str:
+        from lifecycle_msgs.srv import GetState
+
+        return self.probe.wait_future(self.get.call_async(GetState.Request())).current_state.label
+
+    def available(self) -> set[str]:
+        from lifecycle_msgs.srv import GetAvailableTransitions
+
+        res = self.probe.wait_future(self.transitions.call_async(GetAvailableTransitions.Request()))
+        return {t.transition.label for t in res.available_transitions}
+
+    def set(self, label: str = "", transition_id: int = 0) -> bool:
+        request = self.ChangeState.Request()
+        request.transition.label, request.transition.id = label, transition_id
+        return self.probe.wait_future(self.change.call_async(request)).success
+
+
+def test_the_plant_is_a_managed_node_driven_through_the_standard_services_from_another_process(
+        probe, ros_domain, tmp_path):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    proc = start_plant(tmp_path, ros_domain)
+    try:
+        cli = LifecycleCli(probe)
+        assert cli.state() == "unconfigured"
+        assert cli.available() == {"configure", "shutdown"}
+        count = probe.node.count_publishers
+        assert count("/caterpillar/body/state") == 0  # unconfigured: nothing of the body on the graph yet
+
+        assert cli.set("configure") and cli.state() == "inactive"
+        assert cli.available() == {"activate", "cleanup", "shutdown"}
+        probe.spin_until(lambda: count("/caterpillar/body/state") == 1 and count("/caterpillar/segment_2/shear") == 1)
+        # an unknown transition id is refused (rclpy itself would raise inside the node's spin)
+        assert not cli.set(transition_id=99) and not cli.set("jump")
+        assert cli.state() == "inactive"
+
+        assert cli.set("activate") and cli.state() == "active"
+        assert not cli.set("cleanup")  # not a transition from active
+        assert cli.set("deactivate") and cli.state() == "inactive"
+        assert cli.set("cleanup") and cli.state() == "unconfigured"
+        probe.spin_until(lambda: count("/caterpillar/body/state") == 0)
+
+        # unconfigured, the parameters may change; a bad one fails configure, named, and the node stays
+        params = probe.node.create_client(SetParameters, f"{PLANT}/set_parameters")
+        probe.spin_until(params.service_is_ready, 20)
+        res = probe.wait_future(params.call_async(SetParameters.Request(
+            parameters=[Parameter("masses", value=1).to_parameter_msg()])))
+        assert res.results[0].successful
+        assert not cli.set("configure") and cli.state() == "unconfigured"
+        assert cli.set("shutdown")
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    # the process ends once Finalized, with the status of its last fault: the bad parameter's
+    assert proc.returncode == 2, err
+    errors = [line for line in err.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "alpha" in errors[0] and "masses = 1" in errors[0], err
+    probe.spin_until(lambda: ("inactive", "shuttingdown") in cli.events or ("unconfigured", "shuttingdown")
+                     in cli.events, 10)
+    expected = [("unconfigured", "configuring"), ("configuring", "inactive"), ("inactive", "activating"),
+                ("activating", "active"), ("active", "deactivating"), ("deactivating", "inactive"),
+                ("inactive", "cleaningup"), ("cleaningup", "unconfigured"), ("unconfigured", "configuring"),
+                ("configuring", "unconfigured"), ("unconfigured", "shuttingdown")]
+    assert cli.events[:len(expected)] == expected, cli.events
+
+
+def test_a_plant_killed_by_sigterm_while_active_shuts_down_cleanly(probe, ros_domain, tmp_path):
+    proc = start_plant(tmp_path, ros_domain)
+    try:
+        cli = LifecycleCli(probe)
+        assert cli.set("configure") and cli.set("activate")
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "shutting down at tick 0" in err and "terminate called" not in err, err
