@@ -1,5 +1,6 @@
-"""What several test files use: waiting for a log line, a probe node on a run's domain, and runs on
-simulated hosts (network namespaces). The fixtures built on them are in conftest.py."""
+"""What several test files use: waiting for a log line, a probe node on a run's domain, a
+lifecycle client (what `ros2 lifecycle` calls), and runs on simulated hosts (network
+namespaces). The fixtures built on them are in conftest.py."""
 
 from __future__ import annotations
 
@@ -54,6 +55,40 @@ class Probe:
         from segment_controller.runtime import close_in_time
 
         assert close_in_time(self.node, self.ctx, 20.0), "the probe's ROS context did not shut down in 20 s"
+
+
+class LifecycleCli:
+    """What `ros2 lifecycle` calls: get_state, get_available_transitions, change_state, and the
+    transition_event topic, on node `node` through `probe`."""
+
+    def __init__(self, probe, node: str = "/caterpillar/plant") -> None:
+        from lifecycle_msgs.msg import TransitionEvent
+        from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+
+        self.probe, self.ChangeState = probe, ChangeState
+        self.get = probe.node.create_client(GetState, f"{node}/get_state")
+        self.transitions = probe.node.create_client(GetAvailableTransitions, f"{node}/get_available_transitions")
+        self.change = probe.node.create_client(ChangeState, f"{node}/change_state")
+        self.events: list[tuple[str, str]] = []
+        probe.node.create_subscription(TransitionEvent, f"{node}/transition_event",
+                                       lambda e: self.events.append((e.start_state.label, e.goal_state.label)), 10)
+        probe.spin_until(lambda: all(c.service_is_ready() for c in (self.get, self.transitions, self.change)), 30)
+
+    def state(self) -> str:
+        from lifecycle_msgs.srv import GetState
+
+        return self.probe.wait_future(self.get.call_async(GetState.Request())).current_state.label
+
+    def available(self) -> set[str]:
+        from lifecycle_msgs.srv import GetAvailableTransitions
+
+        res = self.probe.wait_future(self.transitions.call_async(GetAvailableTransitions.Request()))
+        return {t.transition.label for t in res.available_transitions}
+
+    def set(self, label: str = "", transition_id: int = 0) -> bool:
+        request = self.ChangeState.Request()
+        request.transition.label, request.transition.id = label, transition_id
+        return self.probe.wait_future(self.change.call_async(request)).success
 
 
 def hosts_skip(loss: bool = False) -> str | None:

@@ -250,6 +250,27 @@ def test_commands_are_clamped_to_the_actuator_range(board):
         hw.close()
 
 
+def test_rest_brings_every_motor_back_to_its_rest_angle_and_says_so():
+    board = RobotEmulator(RobotSpec(seed=1, backdrive=0.0)).start()
+    hw = SerialBackend(board.port, 4)
+    try:
+        contracted = np.array([0.3, 0.25, 0.3, 0.25])  # 4 and 5 rad of pulley
+        for _ in range(60):
+            hw.write(contracted)
+            hw.wait_for_sensor()
+        assert board.angle.min() > 3.5  # the emulated motors (ground truth) wound the tendons
+        said = hw.rest()
+        assert np.abs(board.angle).max() < 0.1, board.angle  # back at 0 rad: full length, no tension
+        assert said.startswith(f"motors at rest on {board.port}"), said
+        board.stop()  # a board that is gone cannot be commanded: rest says so, and does not raise
+        said = hw.rest(timeout=0.2)
+        assert said.startswith("motors not commanded to rest") or "from it after" in said, said
+    finally:
+        hw.close()
+        if board.thread is not None and board.thread.is_alive():
+            board.stop()
+
+
 # ----------------------------------------------------------------------------- end to end
 import json  # noqa: E402
 import signal  # noqa: E402
@@ -338,8 +359,13 @@ def test_corrupted_bytes_on_the_line_are_counted_and_the_run_goes_on(ros_domain,
 
 @pytest.mark.alone
 @pytest.mark.ros
-def test_a_killed_board_is_a_clear_error_and_the_recording_is_intact(ros_domain, tmp_path):
+def test_a_killed_board_is_a_clear_error_and_the_recording_is_intact(probe, ros_domain, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
     from caterpillar_bringup.bag import reader
+
+    statuses = []
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(m.status), 100)
 
     emu = EmulatorProcess()
     bag = tmp_path / "cut.mcap"
@@ -352,6 +378,7 @@ def test_a_killed_board_is_a_clear_error_and_the_recording_is_intact(ros_domain,
         wait_for_line(tmp_path / "plant.log", "graph complete")
         time.sleep(3.0)
         emu.proc.kill()
+        probe.spin_until(lambda: proc.poll() is not None, 60)
         _, err = proc.communicate(timeout=60)
     finally:
         emu.stop()
@@ -361,6 +388,11 @@ def test_a_killed_board_is_a_clear_error_and_the_recording_is_intact(ros_domain,
     assert f"board on {emu.port} silent" in err or emu.port in err, err
     info = reader.info(bag)  # complete: the recorder was stopped cleanly
     assert info.topics["/caterpillar/body/state"].count > 100
+    # error processing: the plant said why on /diagnostics, at ERROR, and ended Finalized
+    errors = [s for s in statuses if s.name.startswith("/caterpillar/plant") and s.level == DiagnosticStatus.ERROR]
+    assert errors and emu.port in errors[-1].message and "error" in errors[-1].message, statuses[-3:]
+    assert {kv.key: kv.value for kv in errors[-1].values}["state"] == "error"
+    assert "error processing at tick" in (tmp_path / "plant.log").read_text()
 
 
 @pytest.mark.alone
@@ -407,6 +439,51 @@ def test_with_reconnect_a_board_restarted_mid_run_is_found_again_and_the_run_goe
     assert sum(t < gaps[0][0] for t in ticks) > 100 and sum(t > gaps[0][1] for t in ticks) > 300
     assert reader.info(bag).topics["/caterpillar/segment_0/shear"].count == len(ticks)
     assert all(b > a for a, b in zip(ticks, ticks[1:]))
+
+
+@pytest.mark.alone
+@pytest.mark.ros
+def test_a_robot_deactivated_mid_run_rests_its_motors_and_goes_on_when_activated(probe, ros_domain, tmp_path):
+    """A pause of a hardware run through the plant's lifecycle services, as `ros2 lifecycle set` makes
+    it: the motors (the emulated board's own angles) go to rest and the body's states stop; activated
+    again, the run goes on; Ctrl-C then rests the motors once more."""
+    from caterpillar_msgs.msg import BodyState
+    from plant_sim.node import STATE_QOS
+    from tests.conftest import UNTIL_STOPPED
+    from tests.helpers import LifecycleCli, wait_for_line
+
+    ticks = [-1]
+    probe.node.create_subscription(BodyState, "/caterpillar/body/state",
+                                   lambda m: ticks.__setitem__(0, max(ticks[0], m.tick)), STATE_QOS)
+    emu = RobotEmulator(RobotSpec(seed=2)).start()
+    proc = subprocess.Popen([EXE, "launch", "--config", "robot_crawling", "--hardware", emu.port,
+                             "--duration", str(UNTIL_STOPPED), "--link-timeout", LINK_TIMEOUT,
+                             "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete")
+        cli = LifecycleCli(probe)
+        probe.spin_until(lambda: ticks[0] >= 300 and emu.angle.max() > 1.0, 60)  # 3 s in, a segment contracted
+        assert cli.set("deactivate") and cli.state() == "inactive"
+        assert np.abs(emu.angle).max() < 0.1, emu.angle  # every pulley back at 0 rad
+        paused = ticks[0]
+        t_end = time.monotonic() + 1.0
+        probe.spin_until(lambda: time.monotonic() > t_end, 5)
+        assert ticks[0] <= paused + 2, (paused, ticks[0])  # no more states (but those already sent)
+        assert cli.set("activate") and cli.state() == "active"
+        probe.spin_until(lambda: ticks[0] >= paused + 200 and emu.angle.max() > 1.0, 60)  # driving again
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        emu.stop()
+    assert proc.returncode == 130, err
+    assert json.loads(out)["stopped"] is True
+    assert np.abs(emu.angle).max() < 0.1, emu.angle  # the shutdown transition rested the motors too
+    log = (tmp_path / "plant.log").read_text()
+    assert f"motors at rest on {emu.port}" in log.split("inactive at tick")[1].splitlines()[0], log
+    assert f"motors at rest on {emu.port}" in log and "shutting down at tick" in log, log
 
 
 @pytest.mark.ros

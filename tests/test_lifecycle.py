@@ -11,6 +11,8 @@ import sys
 import pytest
 import yaml
 
+from tests.helpers import LifecycleCli
+
 pytestmark = pytest.mark.ros
 
 PLANT = "/caterpillar/plant"
@@ -25,40 +27,6 @@ def start_plant(tmp_path, domain: int, **params) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "plant_sim.node", "--ros-args", "-r", "__ns:=/caterpillar",
                              "--params-file", str(path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
-
-
-class LifecycleCli:
-    """What `ros2 lifecycle` calls: get_state, get_available_transitions, change_state, and the
-    transition_event topic, on node `node` through `probe`."""
-
-    def __init__(self, probe, node: str = PLANT) -> None:
-        from lifecycle_msgs.msg import TransitionEvent
-        from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
-
-        self.probe, self.ChangeState = probe, ChangeState
-        self.get = probe.node.create_client(GetState, f"{node}/get_state")
-        self.transitions = probe.node.create_client(GetAvailableTransitions, f"{node}/get_available_transitions")
-        self.change = probe.node.create_client(ChangeState, f"{node}/change_state")
-        self.events: list[tuple[str, str]] = []
-        probe.node.create_subscription(TransitionEvent, f"{node}/transition_event",
-                                       lambda e: self.events.append((e.start_state.label, e.goal_state.label)), 10)
-        probe.spin_until(lambda: all(c.service_is_ready() for c in (self.get, self.transitions, self.change)), 30)
-
-    def state(self) -> str:
-        from lifecycle_msgs.srv import GetState
-
-        return self.probe.wait_future(self.get.call_async(GetState.Request())).current_state.label
-
-    def available(self) -> set[str]:
-        from lifecycle_msgs.srv import GetAvailableTransitions
-
-        res = self.probe.wait_future(self.transitions.call_async(GetAvailableTransitions.Request()))
-        return {t.transition.label for t in res.available_transitions}
-
-    def set(self, label: str = "", transition_id: int = 0) -> bool:
-        request = self.ChangeState.Request()
-        request.transition.label, request.transition.id = label, transition_id
-        return self.probe.wait_future(self.change.call_async(request)).success
 
 
 def test_the_plant_is_a_managed_node_driven_through_the_standard_services_from_another_process(

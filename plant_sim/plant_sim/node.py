@@ -36,9 +36,11 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import json
 import sys
 import time
+import traceback
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -111,6 +113,28 @@ def guard_change_state(node: LifecycleNode) -> None:
             return response
 
     service.callback = guarded
+
+
+def logged(callback):
+    """A transition callback whose exception is logged with its traceback (rclpy turns it into ERROR
+    silently), kept as the node's failure, and answered with ERROR (error processing follows);
+    error processing's own exception still ends in Finalized."""
+
+    @functools.wraps(callback)
+    def wrapper(self, state):
+        try:
+            return callback(self, state)
+        except Exception as exc:
+            self.get_logger().error(f"{callback.__name__} from {state.label} raised:\n{traceback.format_exc()}")
+            if self.failure is None:
+                self.failure = PlantFailure(f"{self.get_fully_qualified_name()}: {callback.__name__} raised {exc!r}",
+                                            runtime.EXIT_USAGE)
+            if callback.__name__ == "on_error":
+                self.finalized = True
+                return TransitionCallbackReturn.FAILURE
+            return TransitionCallbackReturn.ERROR
+
+    return wrapper
 
 
 class PlantFailure(CaterpillarError, RuntimeError):
@@ -198,6 +222,7 @@ class PlantNode(LifecycleNode):
                 self.trigger_activate()
 
     # ------------------------------------------------------------------ lifecycle
+    @logged
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Read the parameters and open and check the backend (the serial port's handshake, the
         simulated body); a bad parameter or an unreachable board fails the transition, named on stderr."""
@@ -233,6 +258,7 @@ class PlantNode(LifecycleNode):
         self.get_logger().info(f"configured: {self.n} masses on {backend.hardware_id}, {self.mode}")
         return TransitionCallbackReturn.SUCCESS
 
+    @logged
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Start the loop: the body is driven once the graph is complete (from now, within the discovery timeout)."""
         now = time.monotonic()
@@ -245,6 +271,7 @@ class PlantNode(LifecycleNode):
         self._publish_diagnostics()
         return TransitionCallbackReturn.SUCCESS
 
+    @logged
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Stop the loop and put the body at rest (the link stays open); a fault goes on to error processing."""
         if self.failure is not None:
@@ -256,11 +283,13 @@ class PlantNode(LifecycleNode):
         self._publish_diagnostics()
         return TransitionCallbackReturn.SUCCESS
 
+    @logged
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Close the backend and destroy what configure made: unconfigured, the parameters may change."""
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
+    @logged
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """From any state: the body at rest, the backend closed; the process then ends."""
         if self.active:
@@ -270,6 +299,7 @@ class PlantNode(LifecycleNode):
         self.finalized = True
         return TransitionCallbackReturn.SUCCESS
 
+    @logged
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Error processing: the body at rest as far as the fault allows, why on /diagnostics (ERROR),
         the backend closed, then Finalized: the process ends with the fault's exit status."""
@@ -281,6 +311,7 @@ class PlantNode(LifecycleNode):
         if self.backend is not None:
             self._publish_status(DiagnosticStatus.ERROR, f"error: {self.failure}; {rest}",
                                  {"run_id": self.run_id, "state": "error", "ticks": self.tick})
+            self.diag_pub.wait_for_all_acked(Duration(seconds=1.0))  # said before the publisher goes
         self.get_logger().warning(f"error processing at tick {getattr(self, 'tick', 0)}: {rest}")
         self._release()
         self.finalized = True

@@ -408,6 +408,9 @@ class SerialBackend:
         full length, no tension in its tendon), rate-limited as every command, until the sensed
         angles are within `tolerance` rad of them or `timeout` s have passed; say which. A link
         that is down cannot be commanded: the board's own command timeout then holds or relaxes."""
+        if self.port is None:
+            return (f"motors not commanded to rest (the link to {self.port_name} is down): the board's command "
+                    "timeout holds or relaxes them")
         c = self.cal
         target = np.clip(0.0, c.angle_min, c.angle_max)
         L = np.asarray(c.L_bar) - np.asarray(c.radius) * target
