@@ -106,6 +106,7 @@ QUICK = {
     "test_secure.py::test_only_a_certificate_of_the_run_authority_gets_through_the_handshake",
     "test_hostile.py::test_a_second_publisher_mixing_values_into_a_lockstep_run_fails_it_naming_both",
     "test_api.py::test_the_api_follows_steers_stops_and_refuses",
+    "test_lifecycle.py::test_the_plant_is_a_managed_node_driven_through_the_standard_services_from_another_process",
 }
 
 

@@ -91,6 +91,20 @@ class LifecycleCli:
         return self.probe.wait_future(self.change.call_async(request)).success
 
 
+def plant_pid(log_dir: Path) -> int:
+    """The pid of the run's plant process (its command line names the run's log folder)."""
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            cmd = open(f"/proc/{d}/cmdline", "rb").read().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if str(log_dir) in cmd and ("plant_sim.node" in cmd or "container --plant" in cmd):
+            return int(d)
+    raise AssertionError(f"no plant process of the run in {log_dir}")
+
+
 def hosts_skip(loss: bool = False) -> str | None:
     if os.geteuid() != 0:
         return "simulated hosts need root (network namespaces): CI runs as root"

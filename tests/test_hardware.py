@@ -486,6 +486,47 @@ def test_a_robot_deactivated_mid_run_rests_its_motors_and_goes_on_when_activated
     assert f"motors at rest on {emu.port}" in log and "shutting down at tick" in log, log
 
 
+@pytest.mark.alone
+@pytest.mark.ros
+def test_a_killed_plant_is_respawned_reconnects_to_the_board_and_the_run_goes_on(probe, ros_domain, tmp_path):
+    from caterpillar_msgs.msg import BodyState
+    from plant_sim.node import STATE_QOS
+    from tests.helpers import plant_pid, wait_for_line
+
+    ticks, arrivals = [-1], []
+
+    def on_state(m):
+        ticks[0] = max(ticks[0], m.tick)
+        arrivals.append(time.monotonic())
+
+    probe.node.create_subscription(BodyState, "/caterpillar/body/state", on_state, STATE_QOS)
+    emu = EmulatorProcess()
+    proc = subprocess.Popen([EXE, "launch", "--config", "robot_crawling", "--hardware", emu.port, "--duration", "12",
+                             "--respawn", "--link-timeout", LINK_TIMEOUT, "--domain", str(ros_domain),
+                             "--log-dir", str(tmp_path), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete")
+        probe.spin_until(lambda: ticks[0] >= 300, 60)
+        pid = plant_pid(tmp_path)
+        os.kill(pid, signal.SIGKILL)
+        killed_at = ticks[0]
+        probe.spin_until(lambda: ticks[0] > killed_at + 100 or proc.poll() is not None, 60)
+        gap = float(np.diff(arrivals).max())  # the longest silence of body/state: the plant's outage
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        emu.stop()
+    assert proc.returncode == 0, err
+    assert "the plant exited with status -9; respawning it from tick" in err, err
+    log = (tmp_path / "plant.log").read_text()
+    assert log.count("configured: 5 masses on " + emu.port) == 2, log  # the board handshaked and checked again
+    assert f"({emu.port} starts again)" in log, log
+    assert json.loads(out)["final_tick"] > killed_at + 200  # and drove the robot on
+    print(f"plant respawned: no body state for {gap:.2f} s (killed at tick {killed_at})")
+
+
 @pytest.mark.ros
 def test_a_board_with_the_wrong_segment_count_is_refused_by_the_launcher(ros_domain, tmp_path):
     emu = EmulatorProcess("--segments", "3")

@@ -92,3 +92,52 @@ def test_a_plant_killed_by_sigterm_while_active_shuts_down_cleanly(probe, ros_do
             proc.kill()
     assert proc.returncode == 0, err
     assert "shutting down at tick 0" in err and "terminate called" not in err, err
+
+
+@pytest.mark.slow
+def test_a_killed_plant_is_respawned_from_its_last_state_and_the_lockstep_run_still_equals_the_reference(
+        probe, ros_domain, tmp_path):
+    """SIGKILL of the plant's process (with the first segments composed in it, the default layout)
+    mid-run: with --respawn it starts again from the last body state the launcher heard, and the run
+    ends equal to the reference integrator, as if never stopped."""
+    import json
+    import time
+
+    import numpy as np
+
+    from caterpillar_msgs.msg import BodyState
+    from plant_sim.node import STATE_QOS
+    from tests.helpers import plant_pid, reference_at_stop, wait_for_line
+
+    ticks, arrivals = [-1], []
+
+    def on_state(m):
+        ticks[0] = max(ticks[0], m.tick)
+        arrivals.append(time.monotonic())
+
+    probe.node.create_subscription(BodyState, "/caterpillar/body/state", on_state, STATE_QOS)
+    exe = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+    proc = subprocess.Popen([exe, "launch", "--config", "model_ii", "--masses", "6", "--duration", "20", "--respawn",
+                             "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(tmp_path / "plant.log", "graph complete")
+        probe.spin_until(lambda: ticks[0] >= 300, 60)
+        os.kill(plant_pid(tmp_path), signal.SIGKILL)
+        killed_at = ticks[0]
+        probe.spin_until(lambda: ticks[0] > killed_at + 100 or proc.poll() is not None, 60)
+        gap = float(np.diff(arrivals).max())  # the longest silence of body/state: the plant's outage
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "the plant exited with status -9; respawning it from tick" in err, err
+    summary = json.loads(out)
+    assert summary["final_tick"] == 2000
+    np.testing.assert_allclose(summary["final_phases"], reference_at_stop("model_ii", summary, masses=6).final_theta[0],
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(summary["final_positions"],
+                               reference_at_stop("model_ii", summary, masses=6).final_x[0], rtol=0, atol=1e-9)
+    assert "resuming at tick" in (tmp_path / "plant.log").read_text()
+    print(f"plant respawned: no body state for {gap:.2f} s (killed at tick {killed_at})")

@@ -8,6 +8,7 @@ which one it is:
     backend.update(dt)       let dt seconds of the body pass (simulate, or wait for the robot)
     backend.read()           sensed shear per segment and the body state
     backend.rest()           the safe state: the motors unwound to rest (a simulation holds still)
+    backend.resume(x, v, L, t)  go on from a body state (a respawned plant); False: start again
     backend.hardware_id      what it drives (for /diagnostics)
     backend.link_stats()     counters of the link to the hardware ({} for a simulation)
 
@@ -77,6 +78,11 @@ class PlantBackend(Protocol):
     def set_alpha(self, mass: int, alpha: float) -> float:
         """Set the grip coefficient alpha of mass `mass` and return the previous one; ParameterError where it
         cannot be set."""
+
+    def resume(self, position, velocity, resting_lengths, t: float) -> bool:
+        """Go on from a body state (a respawned plant's: positions and velocities of the masses, the
+        resting lengths held, its time); False where the body cannot be set (the robot's is where it
+        is: its backend starts again at the next `start`)."""
 
     def rest(self) -> str:
         """Put the body in its safe state and say where it is: the robot's motors unwound to their
@@ -153,6 +159,19 @@ class SimulatedChain:
         self.alpha = self.alpha.copy()
         self.alpha[0, mass] = alpha
         return previous
+
+    def resume(self, position, velocity, resting_lengths, t: float) -> bool:
+        """The chain at `position`, `velocity` (N values each, cm and cm/s) and time `t`, holding
+        `resting_lengths`: the state of eq. 2.1-2.5 is x and x' alone, so the run goes on as if
+        never stopped."""
+        x = np.asarray(position, dtype=float).reshape(1, -1)
+        v = np.asarray(velocity, dtype=float).reshape(1, -1)
+        if x.shape != (1, self.n_masses) or v.shape != x.shape or not (np.isfinite(x).all() and np.isfinite(v).all()):
+            raise ParameterError("resume_state", (x.tolist(), v.tolist()),
+                                 f"needs {self.n_masses} finite positions and velocities")
+        self.L = self._lengths(resting_lengths)
+        self.state = chain.ChainState(x=x, v=v, t=float(t))
+        return True
 
     def rest(self) -> str:
         """Nothing moves: the simulated chain advances only in `update`."""

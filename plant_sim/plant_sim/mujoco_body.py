@@ -162,6 +162,10 @@ class MujocoBody:
         self.alpha[0, mass] = alpha
         return previous
 
+    def resume(self, position, velocity, resting_lengths, t: float) -> bool:
+        """False: a body state holds no vertical motion or contacts to go on from (the settings refuse it)."""
+        return False
+
     def rest(self) -> str:
         """Nothing moves: the body's time passes only in `update`."""
         return "the simulated body holds still"

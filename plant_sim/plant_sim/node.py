@@ -130,7 +130,7 @@ def logged(callback):
                 self.failure = PlantFailure(f"{self.get_fully_qualified_name()}: {callback.__name__} raised {exc!r}",
                                             runtime.EXIT_USAGE)
             if callback.__name__ == "on_error":
-                self.finalized = True
+                self.ended = True
                 return TransitionCallbackReturn.FAILURE
             return TransitionCallbackReturn.ERROR
 
@@ -206,7 +206,7 @@ class PlantNode(LifecycleNode):
         self.backend = None
         self.settings: PlantSettings | None = None
         self.active = False
-        self.finalized = False  # the node reached Finalized: its process ends
+        self.ended = False  # Finalized, or a configure failed that ends the process: the spin loop ends
         self.failure: PlantFailure | None = None  # the fault that ended the run (its exit code), if any
         self.complete = False
         self.mode = "lockstep"
@@ -220,6 +220,9 @@ class PlantNode(LifecycleNode):
         if self.get_parameter("autostart").value:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
+        else:
+            self.get_logger().info(f"unconfigured: waiting for a lifecycle manager (ros2 lifecycle set "
+                                   f"{self.get_fully_qualified_name()} configure), or start it with -p autostart:=true")
 
     # ------------------------------------------------------------------ lifecycle
     @logged
@@ -234,6 +237,8 @@ class PlantNode(LifecycleNode):
             self.failure = PlantFailure(str(exc), code)
             self.get_logger().error(f"configure failed: {exc}")
             print(f"error: {exc}", file=sys.stderr, flush=True)
+            if self.get_parameter("exit_on_configure_failure").value:
+                self.ended = True  # the spin loop ends; the process exits with the failure's status
             return TransitionCallbackReturn.FAILURE
         self.settings, self.backend, self.failure = s, backend, None
         self.n, self.K, self.run_id, self.dt, self.mode = s.n, s.n - 1, s.run_id, s.control_dt, s.mode
@@ -246,6 +251,8 @@ class PlantNode(LifecycleNode):
         self.expect_nodes = list(s.expect_nodes)
         self.max_length = s.chain.max_length
         self._init_state()
+        if s.resume is not None:
+            self._resume(s.resume)
         self._make_interfaces()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._entities += [self.create_timer(WATCH_PERIOD, self._watch, clock=steady),
@@ -296,7 +303,7 @@ class PlantNode(LifecycleNode):
             self.active = False
             self.get_logger().info(f"shutting down at tick {self.tick}: {self._rest()}")
         self._release()
-        self.finalized = True
+        self.ended = True
         return TransitionCallbackReturn.SUCCESS
 
     @logged
@@ -314,7 +321,7 @@ class PlantNode(LifecycleNode):
             self.diag_pub.wait_for_all_acked(Duration(seconds=1.0))  # said before the publisher goes
         self.get_logger().warning(f"error processing at tick {getattr(self, 'tick', 0)}: {rest}")
         self._release()
-        self.finalized = True
+        self.ended = True
         return TransitionCallbackReturn.FAILURE
 
     def fail(self, failure: PlantFailure) -> None:
@@ -323,13 +330,13 @@ class PlantNode(LifecycleNode):
         self.failure = failure
         if self.active:
             self.trigger_deactivate()
-        elif not self.finalized:
+        elif not self.ended:
             self.on_error(LifecycleState(state_id=State.PRIMARY_STATE_INACTIVE, label="inactive"))
 
     def end(self) -> None:
         """However the process ends (the run complete, Ctrl-C, SIGTERM): the shutdown transition, unless
         the node is Finalized already."""
-        if not self.finalized:
+        if not self.ended:
             try:
                 self.trigger_shutdown()
             except Exception as exc:  # a context already shut down: rest and close without the state machine
@@ -339,6 +346,29 @@ class PlantNode(LifecycleNode):
     def exit_status(self) -> int:
         """The process's exit status: the fault's (a failed configure, error processing), else 0."""
         return self.failure.code if self.failure is not None else 0
+
+    def _resume(self, r) -> None:
+        """Go on from the body state `r` (settings.ResumeState) of tick n, which the plant before this
+        one published: the simulated body is set to it (the robot's starts again) and the next state
+        published is tick n+1's. Lockstep: tick n's phases come again from the segments' history
+        (transient-local; the state holds the lengths held up to tick n, not those of tick n), and
+        the body is integrated from n as the plant before would have: the run goes on unchanged.
+        Real time: the state's phases stand for the segments' until theirs arrive."""
+        n = r.tick
+        resumed = self.backend.resume(r.position, r.velocity, r.resting_length, n * self.dt)
+        self.started = resumed
+        self.resumed_at = n
+        if self.mode == "lockstep":
+            self.tick = n
+            self.buffer.advance(n)
+        else:
+            self.tick = n + 1
+            self.latest = {k: (r.phase[k], r.resting_length[k]) for k in range(self.K)}
+            self.latest_at = {k: time.monotonic() for k in range(self.K)}
+            if self.duration > 0:  # real time: what is left of the run's wall-clock duration
+                self.duration = max(self.dt, self.duration - n * self.dt)
+        self.get_logger().info(f"resuming at tick {n} from the last body state"
+                               + ("" if resumed else f" ({self.backend.hardware_id} starts again)"))
 
     def _rest(self) -> str:
         """The backend's safe state (backend.rest), once it has driven the body; what was done."""
@@ -402,6 +432,7 @@ class PlantNode(LifecycleNode):
         self.last_progress = time.monotonic()
         self.timing = TickTiming(self.dt)
         self.link_down = False
+        self.resumed_at = -1  # the tick this plant went on from (respawned), else -1
 
     # ------------------------------------------------------------------ graph
     def unseen_nodes(self) -> list[str]:
@@ -472,9 +503,12 @@ class PlantNode(LifecycleNode):
                     self.ready_monitors.add(status.name[:-len(": ready")])
 
     def _watch(self) -> None:
-        if not self.active:
-            return
         now = time.monotonic()
+        if not self.active:  # configured: "inactive" five times a second, which the launcher waits for
+            if now >= self._next_waiting_status:
+                self._next_waiting_status = now + WAITING_STATUS_PERIOD
+                self._publish_diagnostics()
+            return
         if self.ready:  # running: every topic once a second, a share per watch (no burst between two ticks)
             self._check_graph(now, self.watch.share(GRAPH_CHECK_SHARES, runtime.graph_nodes(self, now), now))
         elif now >= self._next_graph_check:  # waiting: all at once, once a second
@@ -616,7 +650,8 @@ class PlantNode(LifecycleNode):
             self.buffer.advance(self.tick)
             self._publish_shear(self.backend.read(), n + 1, (n + 1) * self.dt)
             # tick n's state after tick n+1's shears: the segments start on those while this is sent
-            self._publish_state(reading, n, n * self.dt, theta)
+            if n != self.resumed_at:  # a resumed run's first state was the plant before's last
+                self._publish_state(reading, n, n * self.dt, theta)
 
     def _update(self, dt: float) -> None:
         """backend.update; a simulated body the physics engine lost ends the run (PlantFailure)."""
@@ -809,7 +844,7 @@ def main(args=None) -> None:
             ex = runtime.make_executor(opts.executor)
             ex.add_node(node)
             try:
-                runtime.spin(ex, done=lambda: node.complete or node.finalized, stop=STOP)
+                runtime.spin(ex, done=lambda: node.complete or node.ended, stop=STOP)
                 if node.complete:
                     node.finish()
             except PlantFailure as exc:

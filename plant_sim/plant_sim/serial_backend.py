@@ -403,6 +403,11 @@ class SerialBackend:
                            alpha=self.alpha.copy(), friction_coefficient=nan_m.copy(),
                            friction_force=np.concatenate([shear, [np.nan]]), length=L, resting_length=L)
 
+    def resume(self, position, velocity, resting_lengths, t: float) -> bool:
+        """False: the robot's body is where it is; the bridge starts again (the board was re-checked by the
+        handshake when this backend was made)."""
+        return False
+
     def rest(self, timeout: float = REST_TIMEOUT, tolerance: float = REST_TOLERANCE) -> str:
         """Command the rest angles (0 rad, or the nearest the calibration allows: every segment at
         full length, no tension in its tendon), rate-limited as every command, until the sensed

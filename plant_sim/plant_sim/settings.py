@@ -39,7 +39,55 @@ PARAMETERS: tuple[tuple[str, Any], ...] = (
     ("run_id", ""),  # messages of another run (same domain) are dropped
     ("expect_nodes", [""]),  # the other nodes of the run (fully qualified names); default: the segments
     ("autostart", False),  # configure and activate itself (else a lifecycle manager does: the launcher)
+    ("exit_on_configure_failure", False),  # a failed configure ends the process with its status (the launcher's)
+    ("resume_state", ""),  # YAML file: the body state to go on from (ResumeState; a respawned plant's)
 )
+
+
+@dataclass(frozen=True)
+class ResumeState:
+    """Where a respawned plant goes on from: the last body state the plant before it published (tick
+    n: the masses' positions and velocities, each segment's phase and resting length)."""
+
+    tick: int
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    phase: tuple[float, ...]
+    resting_length: tuple[float, ...]
+
+    FIELDS = ("tick", "position", "velocity", "phase", "resting_length")
+
+    @classmethod
+    def load(cls, path: str, n: int) -> "ResumeState":
+        """The state in the YAML file `path`, checked for `n` masses: ParameterError naming
+        resume_state unless every field is there, finite and of its size."""
+        import math
+
+        import yaml
+
+        try:
+            data = yaml.safe_load(open(path).read())
+            state = cls(tick=int(data["tick"]), **{k: tuple(float(v) for v in data[k]) for k in cls.FIELDS[1:]})
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+            raise ParameterError("resume_state", path, f"cannot read the body state to resume from: {exc!r}") from None
+        # positions and velocities may be NaN: a robot's are not sensed (and its body is not set from them)
+        sizes = {"position": n, "velocity": n, "phase": n - 1, "resting_length": n - 1}
+        for name, size in sizes.items():
+            values = getattr(state, name)
+            finite = name in ("position", "velocity") or all(math.isfinite(v) for v in values)
+            if len(values) != size or not finite:
+                raise ParameterError("resume_state", path, f"{name} needs {size} finite values, has {values}")
+        if state.tick < 0:
+            raise ParameterError("resume_state", path, f"tick must be >= 0, is {state.tick}")
+        return state
+
+    def save(self, path: str) -> None:
+        """Write the state to the YAML file `path` (as `load` reads it)."""
+        import yaml
+
+        with open(path, "w") as fh:
+            yaml.safe_dump({"tick": self.tick, **{k: [float(v) for v in getattr(self, k)] for k in self.FIELDS[1:]}},
+                           fh, sort_keys=False)
 
 
 @dataclass(frozen=True)
@@ -68,6 +116,7 @@ class PlantSettings:
     observers: int
     expect_monitors: int
     expect_nodes: tuple[str, ...]
+    resume: ResumeState | None = None  # a respawned plant's starting point
 
     @property
     def n(self) -> int:
@@ -102,6 +151,10 @@ class PlantSettings:
                                     **{name: float(get(name)) for name in body.FLOAT_PARAMETERS})
         if backend == "serial" and mode != "realtime":
             raise ParameterError("clock_mode", mode, "the serial backend runs in real time only")
+        resume = ResumeState.load(get("resume_state"), n) if get("resume_state") else None
+        if resume is not None and backend == "mujoco":
+            raise ParameterError("resume_state", get("resume_state"), "the body with weight cannot go on from a "
+                                 "body state (its vertical motion and contacts are not in it): start it again")
         ns = namespace.rstrip("/")
         timeout = float(get("input_timeout"))
         return cls(chain=params, body=bodyp, backend=backend, shear_source=get("shear_source"), port=get("port"),
@@ -115,7 +168,7 @@ class PlantSettings:
                    expect_state_subscribers=int(get("expect_state_subscribers")),
                    observers=int(get("expect_observers")), expect_monitors=int(get("expect_monitors")),
                    expect_nodes=tuple(x for x in get("expect_nodes") if x)
-                   or tuple(f"{ns}/segment_{k}" for k in range(n - 1)))
+                   or tuple(f"{ns}/segment_{k}" for k in range(n - 1)), resume=resume)
 
 
 def _positive_parameter(get: Callable[[str], Any], name: str) -> float:

@@ -36,7 +36,7 @@ class _Done:
 
     def __call__(self) -> bool:
         plant = self.plant
-        if plant is not None and plant.finalized:  # shut down, or its error processing is done
+        if plant is not None and plant.ended:  # shut down, or its error processing is done
             return True
         if plant is None or not plant.complete:
             return False

@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from segment_controller.errors import ParameterError
-from segment_controller.runtime import DEFAULT_EXECUTOR
+from segment_controller.runtime import DEFAULT_EXECUTOR, EXIT_DISCOVERY, EXIT_MIXED, EXIT_TIMEOUT, EXIT_USAGE
 from segment_controller.wire import decode_body_state_head  # pure Python, no rclpy
 
 from ..science import analysis, reference
@@ -111,7 +111,7 @@ def node_parameters(cfg: ModelConfig, clock_mode: str, input_timeout: float,
             "duration": cfg.duration, "input_timeout": input_timeout, "startup_timeout": startup_timeout,
             "discovery_timeout": discovery, "expect_state_subscribers": expect_state_subscribers,
             "expect_monitors": expect_state_subscribers,
-            "run_id": run_id,
+            "run_id": run_id, "exit_on_configure_failure": True,
         }}}
     if cfg.plant == "mujoco":
         out[f"{NAMESPACE}/plant"]["ros__parameters"].update(
@@ -217,6 +217,7 @@ class Monitor:
     name: str = "monitor"
     follow_state: bool = True
     announce: bool = False  # say "ready" on /diagnostics: the run's monitor part, which the plant waits for
+    announcing: bool = True  # until a body state arrives, and again while a (respawned) plant waits
     samples: dict[int, Any] = field(default_factory=dict)
     last_tick: int = -1
     _last: Any = None  # the newest body state: its CDR bytes until somebody reads it (`last`)
@@ -257,7 +258,7 @@ class Monitor:
         self._thread.start()
 
     def _announce(self) -> None:
-        """Until the first body state arrives: "ready" on /diagnostics once this node's readers have
+        """Until a body state arrives, and while a plant waits (a respawned one): "ready" on /diagnostics once this node's readers have
         matched the plant's writers and it has heard the plant's own status (the way the run's end
         is told to it). The plant waits for it (expect_monitors): its own count of subscribers is
         the writer's side of the match, and the reader's side can follow seconds later (a discovery
@@ -266,7 +267,7 @@ class Monitor:
         launcher saying "ready" let a plant start before the monitor of a 3-host run had heard it."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-        if not self.announce or self.first_wall is not None or self.plant_heard is None:
+        if not self.announce or not self.announcing or self.plant_heard is None:
             return
         subs = list(self.node.subscriptions)
         if any(sub.get_publisher_count() < 1 for sub in subs):
@@ -308,6 +309,7 @@ class Monitor:
         if self.first_wall is None:
             self.first_wall = now
         self.last_wall = now
+        self.announcing = False
         if head.tick % self.every == 0:
             from rclpy.serialization import deserialize_message
 
@@ -337,6 +339,8 @@ class Monitor:
             if is_plant:
                 self.plant_heard = time.monotonic()
                 self.plant_state = values.get("state", "")
+                if self.plant_state in ("inactive", "waiting"):  # a plant (respawned, on any host) waits for it
+                    self.announcing = True
                 self.plant_tick = int(stats["ticks"]) if math.isfinite(stats.get("ticks", math.nan)) else -1
                 self.plant_stats = stats
                 if "jitter_p99_ms" in stats:
@@ -724,13 +728,23 @@ def _supervise(spec: RunSpec, children: list[Child], monitor: "Monitor", env: di
         if stop is not None and stop.is_set():
             return True
         if has_plant:
-            if manager.state not in ("active", "failed"):
+            if manager.state != "active":
                 manager.step()
-            code = children[0].proc.poll()
+            plant = children[0]
+            code = plant.proc.poll()
             if code is not None:
-                if code != 0:
+                if code == 0:
+                    return False
+                if not _respawns_plant(spec, plant, code, monitor):
                     raise _root_cause(children)
-                return False
+                plant.restarts += 1
+                last = monitor.last
+                print(f"caterpillar launch: the plant exited with status {code}; respawning it from tick {last.tick}",
+                      file=sys.stderr)
+                plant.start(env, extra=_resume_args(plant, last, run_dir, plant=True))
+                monitor.plant_state = ""  # the new plant's own status from now on
+                manager = PlantLifecycle(monitor, f"{NAMESPACE}/plant", spec.node_names(), spec.discovery_timeout,
+                                         time.monotonic())
         elif monitor.plant_state == "complete":
             return False
         else:
@@ -835,13 +849,36 @@ def _check_plant_alive(monitor: "Monitor", spec: RunSpec, t_launch: float) -> No
                         f"at tick {monitor.plant_tick}", node=plant, tick=monitor.plant_tick)
 
 
-def _resume_args(ch: Child, last_state, run_dir: Path) -> list[str]:
+# a plant that ended with one of these is not respawned: a bad parameter, a stall or a graph that never
+# came together (the graph's, not the plant's), mixed inputs (another publisher)
+PLANT_FINAL_STATUSES = (EXIT_USAGE, EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_MIXED)
+
+
+def _respawns_plant(spec: RunSpec, plant: Child, code: int, monitor: "Monitor") -> bool:
+    """With --respawn, a plant that crashed, was killed or lost its board is started again (5 times at
+    most) from the last body state the monitor has; not the body with weight (a body state does not
+    hold its vertical motion), nor a plant that ended on a status of PLANT_FINAL_STATUSES."""
+    backend = spec.parameters[f"{NAMESPACE}/plant"]["ros__parameters"].get("backend", "sim")
+    return (spec.respawn and plant.restarts < 5 and code not in PLANT_FINAL_STATUSES and backend != "mujoco"
+            and monitor.last is not None)
+
+
+def _resume_args(ch: Child, last_state, run_dir: Path, plant: bool = False) -> list[str]:
     """Where a respawned segment picks up: its phase in the newest body state the
     monitor has (the plant's record of every phase); the inputs of the ticks since
-    are still in the live publishers' transient-local history."""
+    are still in the live publishers' transient-local history. A respawned plant
+    (`plant`) goes on from that body state (plant_sim.settings.ResumeState)."""
     values = {f"{NAMESPACE}/{segment_name(k)}": {"ros__parameters": {
         "initial_phase": float(last_state.phase[k]), "initial_tick": int(last_state.tick)}} for k in ch.indices}
-    path = run_dir / f"resume_{ch.name.replace(' ', '_')}_{ch.restarts}.yaml"
+    stem = run_dir / f"resume_{ch.name.replace(' ', '_')}_{ch.restarts}"
+    if plant:
+        from plant_sim.settings import ResumeState
+
+        ResumeState(tick=int(last_state.tick), position=tuple(last_state.position), velocity=tuple(last_state.velocity),
+                    phase=tuple(last_state.phase), resting_length=tuple(last_state.resting_length)).save(
+            f"{stem}_state.yaml")
+        values[f"{NAMESPACE}/plant"] = {"ros__parameters": {"resume_state": f"{stem}_state.yaml"}}
+    path = Path(f"{stem}.yaml")
     path.write_text(yaml.safe_dump(values))
     return ["--params-file", str(path)]
 

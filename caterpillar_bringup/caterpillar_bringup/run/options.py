@@ -90,7 +90,8 @@ class RunOptions:
     realtime: bool = option(False, "wall-clock timers instead of lockstep", action="store_true")
     domain: int | None = option(None, "ROS_DOMAIN_ID (0-232); default: a free one is picked", type=int,
                                 check=_domain)
-    respawn: bool = option(False, "restart a segment node that dies; the run goes on", action="store_true")
+    respawn: bool = option(False, "restart a node that dies (a segment, or the plant from its last body state); "
+                           "the run goes on", action="store_true")
     nodes_per_process: int | None = option(
         None, "host K segment nodes per process (1: one process per segment, the literal layout); default: one "
         "process per segment across hosts or with --respawn, else the segments share (cores - 1) processes",
