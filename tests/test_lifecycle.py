@@ -140,4 +140,5 @@ def test_a_killed_plant_is_respawned_from_its_last_state_and_the_lockstep_run_st
     np.testing.assert_allclose(summary["final_positions"],
                                reference_at_stop("model_ii", summary, masses=6).final_x[0], rtol=0, atol=1e-9)
     assert "resuming at tick" in (tmp_path / "plant.log").read_text()
+    assert not summary["inputs"]["dropped"].get("/caterpillar/plant"), summary["inputs"]  # the history it heard again
     print(f"plant respawned: no body state for {gap:.2f} s (killed at tick {killed_at})")

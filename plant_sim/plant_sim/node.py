@@ -573,6 +573,8 @@ class PlantNode(LifecycleNode):
         why = inputs.check_phase(msg, self.run_id, k, self.max_length)
         if why is None and self.mode == "lockstep":
             why = self.buffer.put(msg.tick, k, (msg.theta, msg.resting_length))
+            if why == "past" and msg.tick < self.resumed_at:  # a respawned plant hears the run's history again
+                return
         if why:
             topic = self.phase_subs[k].topic_name
             self.drops.add(why, topic, msg.run_id)

@@ -6,7 +6,7 @@ Through the standard lifecycle_msgs service (`<plant>/change_state`, by transiti
 its thread, so `step` never waits. Every run's plant has the same name, and a request reaches
 every plant of that name on the domain, so the manager goes by what its own plant says of itself
 (its status on /diagnostics, with the run's id, as the monitor hears it), not by the answers: a
-request is sent again each second until its own plant is in the state asked for. Another run's
+request is sent again (after 0.25 s, 0.5 s when unanswered) until its own plant is in the state asked for. Another run's
 plant that takes the request is no worse off: configure reads its own parameters, and an active
 plant still drives its body only once its own graph is complete. A configure that fails ends the
 plant's process with its status (`exit_on_configure_failure`, set by the launcher), which the
@@ -20,7 +20,8 @@ import time
 from .errors import DiscoveryFailed
 
 GRAPH_LOOK_S = 0.25  # s between two looks at the graph's node list while waiting for the run's nodes
-RESEND_S = 1.0  # s: a transition not yet reflected in the plant's own status is asked for again
+RESEND_S = 0.25  # s: a transition answered but not yet in the plant's own status is asked for again
+UNANSWERED_S = 0.5  # s: an unanswered request is dropped and sent again (a configure takes about 0.4 s)
 DRIVING = ("waiting", "running", "complete")  # the plant's own status once active
 
 
@@ -41,14 +42,15 @@ class PlantLifecycle:
         self._next_look = self._next_send = 0.0
 
     def _ask(self, label: str, now: float) -> None:
-        """Ask for transition `label`, unless a request went out within RESEND_S; one unanswered by
-        then is dropped (it may have gone to a server that is gone: a killed plant's, until the graph
-        forgets it)."""
+        """Ask for transition `label`, unless the last request went out within RESEND_S or, still
+        unanswered, within UNANSWERED_S; one unanswered by then is dropped (it may have gone to a
+        server that is gone: a killed plant's, until the graph forgets it)."""
         from lifecycle_msgs.srv import ChangeState
 
-        if now < self._next_send or not self.client.service_is_ready():
+        pending = self.future is not None and not self.future.done()
+        if now < self._next_send + (UNANSWERED_S - RESEND_S if pending else 0.0) or not self.client.service_is_ready():
             return
-        if self.future is not None and not self.future.done():
+        if pending:
             self.client.remove_pending_request(self.future)
         request = ChangeState.Request()
         request.transition.label = label
