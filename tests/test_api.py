@@ -137,3 +137,35 @@ def test_the_public_api_is_documented_and_typed():
     hints = api.Run.follow.__annotations__
     assert "every" in hints and "return" in hints
     assert "LaunchError" in api.__doc__ and "InputMissing" in api.__doc__
+
+
+def test_the_api_deactivates_and_activates_the_plant_and_the_paused_lockstep_run_still_equals_the_reference(
+        ros_domain, tmp_path):
+    from tests.helpers import reference_at_stop
+
+    with api.Run("model_ii", masses=5, duration=UNTIL_STOPPED, domain=ros_domain, log_dir=tmp_path) as run:
+        next(iter(run.follow()))
+        _poll_until(lambda: run.tick >= 100)
+        run.deactivate_plant()
+        paused = run.tick
+        time.sleep(1.0)
+        assert run.tick <= paused + 2, (paused, run.tick)  # stopped (but for states already on their way)
+        with pytest.raises(api.Refused, match="deactivate"):
+            run.deactivate_plant()  # not a transition from inactive
+        run.activate_plant()
+        _poll_until(lambda: run.tick >= paused + 100)
+        run.stop()
+        s = run.wait(timeout=60)
+    assert s["stopped"] is True and s["final_tick"] >= paused + 100
+    # a pause is no part of a lockstep run: it ends where it would have without one
+    np.testing.assert_allclose(s["final_phases"], reference_at_stop("model_ii", s, masses=5).final_theta[0],
+                               rtol=0, atol=1e-9)
+    log = (tmp_path / "plant.log").read_text()
+    assert "inactive at tick" in log and log.count("]: active at tick") == 2, log  # activated twice
+
+
+def _poll_until(predicate, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "condition not met in time"
+        time.sleep(0.02)

@@ -83,8 +83,13 @@ def _poll(event: threading.Event, timeout: float | None, period: float = 0.05) -
     caller's thread is the one Ctrl-C interrupts, and a sleep holds no lock there that the run's
     thread, setting the event as it ends, would need (Event.wait runs threading.Condition's Python
     code with the event's lock held)."""
+    return _poll_until(event.is_set, timeout, period)
+
+
+def _poll_until(predicate, timeout: float | None, period: float = 0.05) -> bool:
+    """Wait until `predicate()` is true (True) or `timeout` seconds pass (False), by sleeping between looks."""
     deadline = None if timeout is None else time.monotonic() + timeout
-    while not event.is_set():
+    while not predicate():
         if deadline is not None and time.monotonic() > deadline:
             return False
         time.sleep(period)
@@ -345,6 +350,29 @@ class Run:
         """Change one mass's alpha while running (the plant's set_grip); return the previous value."""
         return self._steering().set_grip(int(mass), float(alpha), timeout)
 
+    def deactivate_plant(self, timeout: float = 20.0) -> None:
+        """The plant's deactivate transition, as `ros2 lifecycle set /caterpillar/plant deactivate`:
+        its loop stops and the body is put at rest (a robot's motors at their rest angle); nothing of
+        the body is published until `activate_plant`. Meanwhile a lockstep run's segments wait for
+        their shear (their input timeout at most) and a real-time run's oscillate on the last one.
+        Returns once the run's own plant says it is inactive; Refused if it cannot be."""
+        self._steering().transition("deactivate", timeout)
+        self._until_plant(("inactive",), "inactive", timeout)
+
+    def activate_plant(self, timeout: float = 20.0) -> None:
+        """The plant's activate transition: it drives the body again (a lockstep run goes on from the
+        tick it stopped at, unchanged). Returns once the run's own plant says it is active."""
+        self._steering().transition("activate", timeout)
+        self._until_plant(("waiting", "running", "complete"), "active", timeout)
+
+    def _until_plant(self, states: tuple[str, ...], what: str, timeout: float) -> None:
+        """Until this run's plant (its status, by run id: a request reaches every plant of the domain) is in one of
+        `states`."""
+        monitor = self._wait_monitor(timeout)
+        if not _poll_until(lambda: monitor.plant_state in states, timeout):
+            raise LaunchError(f"{NAMESPACE}/plant of run {self.run_id} did not say it is {what} within {timeout:g} s "
+                              f"(it says {monitor.plant_state or 'nothing'})")
+
     def _steering(self) -> "_Steering":
         if self._hosts is not None:
             raise LaunchError("steering a run on simulated hosts is not supported: its nodes are in namespaces")
@@ -415,6 +443,22 @@ class _Steering:
                 for p, r in zip(params, fut.result().results):
                     if not r.successful:
                         raise Refused(f"{node} refused {p.name} = {p.value!r}: {r.reason}", r.reason)
+
+    def transition(self, label: str, timeout: float) -> None:
+        """Ask the plant for lifecycle transition `label` (lifecycle_msgs ChangeState); Refused if it says no."""
+        from lifecycle_msgs.srv import ChangeState
+
+        name = f"{NAMESPACE}/plant/change_state"
+        with self.lock:
+            cli = self.node.create_client(ChangeState, name)
+            self._until(cli.service_is_ready, timeout, name)
+            request = ChangeState.Request()
+            request.transition.label = label
+            fut = cli.call_async(request)
+            self._until(fut.done, timeout, name)
+            self.node.destroy_client(cli)
+            if not fut.result().success:
+                raise Refused(f"{NAMESPACE}/plant refused the {label} transition (its log says why)", label)
 
     def set_grip(self, mass: int, alpha: float, timeout: float) -> float:
         from caterpillar_msgs.srv import SetGrip

@@ -274,6 +274,7 @@ class PlantNode(LifecycleNode):
         if self.mode == "realtime":  # a pause is not a run of missed ticks: the period's grid starts again
             self.period = PeriodClock(self.dt)
             self.timing.resume(now)
+        self.kick = self.ready  # lockstep, activated again: the inputs of this tick may all be in already
         self.get_logger().info(f"active at tick {self.tick}")
         self._publish_diagnostics()
         return TransitionCallbackReturn.SUCCESS
@@ -433,6 +434,7 @@ class PlantNode(LifecycleNode):
         self.timing = TickTiming(self.dt)
         self.link_down = False
         self.resumed_at = -1  # the tick this plant went on from (respawned), else -1
+        self.kick = False  # activated again with the graph complete: the watch steps the lockstep loop
 
     # ------------------------------------------------------------------ graph
     def unseen_nodes(self) -> list[str]:
@@ -509,6 +511,9 @@ class PlantNode(LifecycleNode):
                 self._next_waiting_status = now + WAITING_STATUS_PERIOD
                 self._publish_diagnostics()
             return
+        if self.kick and self.mode == "lockstep":  # the next watch after activation goes on, not the next input
+            self.kick = False
+            self._lockstep()
         if self.ready:  # running: every topic once a second, a share per watch (no burst between two ticks)
             self._check_graph(now, self.watch.share(GRAPH_CHECK_SHARES, runtime.graph_nodes(self, now), now))
         elif now >= self._next_graph_check:  # waiting: all at once, once a second
