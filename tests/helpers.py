@@ -91,6 +91,25 @@ class LifecycleCli:
         return self.probe.wait_future(self.change.call_async(request)).success
 
 
+class BodyStates:
+    """The run's body states as `probe` hears them: the newest tick and when each state arrived."""
+
+    def __init__(self, probe) -> None:
+        from caterpillar_msgs.msg import BodyState
+        from plant_sim.node import STATE_QOS
+
+        self.tick, self.arrivals = -1, []
+        probe.node.create_subscription(BodyState, "/caterpillar/body/state", self._on_state, STATE_QOS)
+
+    def _on_state(self, msg) -> None:
+        self.tick = max(self.tick, msg.tick)
+        self.arrivals.append(time.monotonic())
+
+    def longest_silence(self) -> float:
+        """The longest time between two states (s): a plant's outage."""
+        return float(max(b - a for a, b in zip(self.arrivals, self.arrivals[1:])))
+
+
 def plant_pid(log_dir: Path) -> int:
     """The pid of the run's plant process (its command line names the run's log folder)."""
     for d in os.listdir("/proc"):

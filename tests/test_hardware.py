@@ -314,11 +314,20 @@ class EmulatorProcess:
 LINK_TIMEOUT = "2"
 
 
+def _robot_command(config, port, domain, log_dir, extra, duration) -> list[str]:
+    return [EXE, "launch", "--config", config, "--hardware", port, "--duration", str(duration),
+            "--link-timeout", LINK_TIMEOUT, "--domain", str(domain), "--log-dir", str(log_dir), "--json", *extra]
+
+
 def launch_robot(config, port, domain, log_dir, *extra, duration="15"):
-    return subprocess.run([EXE, "launch", "--config", config, "--hardware", port, "--duration", duration,
-                           "--link-timeout", LINK_TIMEOUT, "--domain", str(domain), "--log-dir", str(log_dir),
-                           "--json", *extra],
+    return subprocess.run(_robot_command(config, port, domain, log_dir, extra, duration),
                           capture_output=True, text=True, timeout=180)
+
+
+def start_robot(config, port, domain, log_dir, *extra, duration="15") -> subprocess.Popen:
+    """`launch_robot` without waiting for it."""
+    return subprocess.Popen(_robot_command(config, port, domain, log_dir, extra, duration),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 @pytest.mark.alone
@@ -447,31 +456,24 @@ def test_a_robot_deactivated_mid_run_rests_its_motors_and_goes_on_when_activated
     """A pause of a hardware run through the plant's lifecycle services, as `ros2 lifecycle set` makes
     it: the motors (the emulated board's own angles) go to rest and the body's states stop; activated
     again, the run goes on; Ctrl-C then rests the motors once more."""
-    from caterpillar_msgs.msg import BodyState
-    from plant_sim.node import STATE_QOS
     from tests.conftest import UNTIL_STOPPED
-    from tests.helpers import LifecycleCli, wait_for_line
+    from tests.helpers import BodyStates, LifecycleCli, wait_for_line
 
-    ticks = [-1]
-    probe.node.create_subscription(BodyState, "/caterpillar/body/state",
-                                   lambda m: ticks.__setitem__(0, max(ticks[0], m.tick)), STATE_QOS)
+    states = BodyStates(probe)
     emu = RobotEmulator(RobotSpec(seed=2)).start()
-    proc = subprocess.Popen([EXE, "launch", "--config", "robot_crawling", "--hardware", emu.port,
-                             "--duration", str(UNTIL_STOPPED), "--link-timeout", LINK_TIMEOUT,
-                             "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_robot("robot_crawling", emu.port, ros_domain, tmp_path, duration=UNTIL_STOPPED)
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")
         cli = LifecycleCli(probe)
-        probe.spin_until(lambda: ticks[0] >= 300 and emu.angle.max() > 1.0, 60)  # 3 s in, a segment contracted
+        probe.spin_until(lambda: states.tick >= 300 and emu.angle.max() > 1.0, 60)  # 3 s in, a segment contracted
         assert cli.set("deactivate") and cli.state() == "inactive"
         assert np.abs(emu.angle).max() < 0.1, emu.angle  # every pulley back at 0 rad
-        paused = ticks[0]
+        paused = states.tick
         t_end = time.monotonic() + 1.0
         probe.spin_until(lambda: time.monotonic() > t_end, 5)
-        assert ticks[0] <= paused + 2, (paused, ticks[0])  # no more states (but those already sent)
+        assert states.tick <= paused + 2, (paused, states.tick)  # no more states (but those already sent)
         assert cli.set("activate") and cli.state() == "active"
-        probe.spin_until(lambda: ticks[0] >= paused + 200 and emu.angle.max() > 1.0, 60)  # driving again
+        probe.spin_until(lambda: states.tick >= paused + 200 and emu.angle.max() > 1.0, 60)  # driving again
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     finally:
@@ -489,30 +491,18 @@ def test_a_robot_deactivated_mid_run_rests_its_motors_and_goes_on_when_activated
 @pytest.mark.alone
 @pytest.mark.ros
 def test_a_killed_plant_is_respawned_reconnects_to_the_board_and_the_run_goes_on(probe, ros_domain, tmp_path):
-    from caterpillar_msgs.msg import BodyState
-    from plant_sim.node import STATE_QOS
-    from tests.helpers import plant_pid, wait_for_line
+    from tests.helpers import BodyStates, plant_pid, wait_for_line
 
-    ticks, arrivals = [-1], []
-
-    def on_state(m):
-        ticks[0] = max(ticks[0], m.tick)
-        arrivals.append(time.monotonic())
-
-    probe.node.create_subscription(BodyState, "/caterpillar/body/state", on_state, STATE_QOS)
+    states = BodyStates(probe)
     emu = EmulatorProcess()
-    proc = subprocess.Popen([EXE, "launch", "--config", "robot_crawling", "--hardware", emu.port, "--duration", "12",
-                             "--respawn", "--link-timeout", LINK_TIMEOUT, "--domain", str(ros_domain),
-                             "--log-dir", str(tmp_path), "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_robot("robot_crawling", emu.port, ros_domain, tmp_path, "--respawn", duration="12")
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")
-        probe.spin_until(lambda: ticks[0] >= 300, 60)
-        pid = plant_pid(tmp_path)
-        os.kill(pid, signal.SIGKILL)
-        killed_at = ticks[0]
-        probe.spin_until(lambda: ticks[0] > killed_at + 100 or proc.poll() is not None, 60)
-        gap = float(np.diff(arrivals).max())  # the longest silence of body/state: the plant's outage
+        probe.spin_until(lambda: states.tick >= 300, 60)
+        os.kill(plant_pid(tmp_path), signal.SIGKILL)
+        killed_at = states.tick
+        probe.spin_until(lambda: states.tick > killed_at + 100 or proc.poll() is not None, 60)
+        gap = states.longest_silence()  # the plant's outage
         out, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:

@@ -101,32 +101,23 @@ def test_a_killed_plant_is_respawned_from_its_last_state_and_the_lockstep_run_st
     mid-run: with --respawn it starts again from the last body state the launcher heard, and the run
     ends equal to the reference integrator, as if never stopped."""
     import json
-    import time
 
     import numpy as np
 
-    from caterpillar_msgs.msg import BodyState
-    from plant_sim.node import STATE_QOS
-    from tests.helpers import plant_pid, reference_at_stop, wait_for_line
+    from tests.helpers import BodyStates, plant_pid, reference_at_stop, wait_for_line
 
-    ticks, arrivals = [-1], []
-
-    def on_state(m):
-        ticks[0] = max(ticks[0], m.tick)
-        arrivals.append(time.monotonic())
-
-    probe.node.create_subscription(BodyState, "/caterpillar/body/state", on_state, STATE_QOS)
+    states = BodyStates(probe)
     exe = os.path.join(os.path.dirname(sys.executable), "caterpillar")
     proc = subprocess.Popen([exe, "launch", "--config", "model_ii", "--masses", "6", "--duration", "20", "--respawn",
                              "--domain", str(ros_domain), "--log-dir", str(tmp_path), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_for_line(tmp_path / "plant.log", "graph complete")
-        probe.spin_until(lambda: ticks[0] >= 300, 60)
+        probe.spin_until(lambda: states.tick >= 300, 60)
         os.kill(plant_pid(tmp_path), signal.SIGKILL)
-        killed_at = ticks[0]
-        probe.spin_until(lambda: ticks[0] > killed_at + 100 or proc.poll() is not None, 60)
-        gap = float(np.diff(arrivals).max())  # the longest silence of body/state: the plant's outage
+        killed_at = states.tick
+        probe.spin_until(lambda: states.tick > killed_at + 100 or proc.poll() is not None, 60)
+        gap = states.longest_silence()  # the plant's outage
         out, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:

@@ -742,9 +742,7 @@ def _supervise(spec: RunSpec, children: list[Child], monitor: "Monitor", env: di
                 print(f"caterpillar launch: the plant exited with status {code}; respawning it from tick {last.tick}",
                       file=sys.stderr)
                 plant.start(env, extra=_resume_args(plant, last, run_dir, plant=True))
-                monitor.plant_state = ""  # the new plant's own status from now on
-                manager = PlantLifecycle(monitor, f"{NAMESPACE}/plant", spec.node_names(), spec.discovery_timeout,
-                                         time.monotonic())
+                manager.restart(time.monotonic())
         elif monitor.plant_state == "complete":
             return False
         else:

@@ -34,12 +34,19 @@ class PlantLifecycle:
     def __init__(self, monitor, plant: str, expect: list[str], timeout: float, t0: float) -> None:
         from lifecycle_msgs.srv import ChangeState
 
-        self.monitor, self.plant, self.expect, self.timeout, self.t0 = monitor, plant, list(expect), timeout, t0
+        self.monitor, self.plant, self.expect, self.timeout = monitor, plant, list(expect), timeout
         self.client = monitor.node.create_client(ChangeState, f"{plant}/change_state")
-        self.state = "unconfigured"  # unconfigured -> inactive -> active
         self.future = None
-        self.unseen = list(expect)
+        self.restart(t0)
+
+    def restart(self, t0: float) -> None:
+        """Drive a new plant process (a respawned one) from unconfigured, from `t0` on: what the monitor
+        heard of the plant before is forgotten, and a request still in flight (to the plant before) dropped."""
+        if self.future is not None and not self.future.done():
+            self.client.remove_pending_request(self.future)
+        self.t0, self.state, self.future, self.unseen = t0, "unconfigured", None, list(self.expect)
         self._next_look = self._next_send = 0.0
+        self.monitor.plant_state = ""
 
     def _ask(self, label: str, now: float) -> None:
         """Ask for transition `label`, unless the last request went out within RESEND_S or, still
@@ -65,7 +72,7 @@ class PlantLifecycle:
         late = now - self.t0 > self.timeout
         said = self.monitor.plant_state
         if self.state == "unconfigured":
-            if said == "inactive" or said in DRIVING:
+            if said in ("inactive", *DRIVING):
                 self.state, self._next_send = "inactive", 0.0
             elif late:
                 raise DiscoveryFailed(f"{self.plant}: never configured within {self.timeout:g} s (its lifecycle "
