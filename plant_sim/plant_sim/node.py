@@ -294,7 +294,7 @@ class PlantNode(LifecycleNode):
     @logged
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Close the backend and destroy what configure made: unconfigured, the parameters may change."""
-        self._release()
+        self._release(endpoints=True)
         return TransitionCallbackReturn.SUCCESS
 
     @logged
@@ -377,17 +377,22 @@ class PlantNode(LifecycleNode):
             return "the body was not driven yet"
         return self.backend.rest()
 
-    def _release(self) -> None:
-        """Close the backend and destroy the publishers, subscriptions, timers and services of configure."""
+    def _release(self, endpoints: bool = False) -> None:
+        """Close the backend and destroy the timers of configure and, with `endpoints` (cleanup: the
+        node lives on), its publishers, subscriptions and services. Shutdown and error processing
+        leave those to the end of the process (runtime.end_nodes), whose close is bounded: deleting a
+        DDS endpoint can wait on a peer that has already ended, and here it once held a plant past
+        its shutdown bound."""
         if self.backend is not None:
             self.backend.close()
         self.backend = None
+        kept = []
         for entity in self._entities:
-            for destroy in (self.destroy_timer, self.destroy_subscription, self.destroy_publisher,
-                            self.destroy_service):
-                if destroy(entity):
-                    break
-        self._entities = []
+            if not self.destroy_timer(entity) and not (endpoints and (
+                    self.destroy_subscription(entity) or self.destroy_publisher(entity)
+                    or self.destroy_service(entity))):
+                kept.append(entity)
+        self._entities = kept
 
     def _make_interfaces(self) -> None:
         """The publishers, subscriptions and the set_grip service (topics in the module docstring)."""
@@ -599,6 +604,9 @@ class PlantNode(LifecycleNode):
             self._lockstep()
 
     def _on_set_grip(self, req: SetGrip.Request, res: SetGrip.Response) -> SetGrip.Response:
+        if self.backend is None:  # shut down, its process ending
+            res.success, res.message = False, "the plant is shut down"
+            return res
         try:
             res.previous_alpha = self.backend.set_alpha(int(req.mass), float(req.alpha))
             res.success = True
