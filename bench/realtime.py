@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from caterpillar_bringup.run import published
+
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
 FIELDS = ("ticks", "missed", "late", "jitter_p50_ms", "jitter_p99_ms", "jitter_max_ms", "stale_input_ticks")
 
@@ -51,39 +53,14 @@ def launch(hosts: int, args, certs: Path | None, work: Path, k: int) -> dict:
     row = {f: float(summary["realtime"][f]) for f in FIELDS}
     row["missed_pct"] = 100.0 * row["missed"] / max(row["ticks"], 1.0)
     row["ticks_per_s"] = summary["timing"]["ticks_per_s"]
-    recorded, published = _recorded(bag), _published(work / f"logs{k}")
-    short = {topic: (n, recorded.get(topic, 0)) for topic, n in published.items() if recorded.get(topic, 0) < n}
+    recorded = published.recorded_counts(bag)
+    short = published.missing(published.published_counts(work / f"logs{k}"), recorded)
     for topic, (n, got) in short.items():
         print(f"  {topic}: {n} published, {got} recorded", file=sys.stderr)
     row["recorded"] = sum(recorded.values())
     row["missing"] = sum(n - got for n, got in short.values())
     bag.unlink(missing_ok=True)
     return row
-
-
-def _recorded(bag: Path) -> dict[str, int]:
-    """The recording's messages per topic, read by an independent reader (the mcap package)."""
-    from mcap.reader import make_reader
-
-    with open(bag, "rb") as f:
-        summary = make_reader(f).get_summary()
-    counts: dict[str, int] = {}
-    for channel_id, n in summary.statistics.channel_message_counts.items():
-        topic = summary.channels[channel_id].topic
-        counts[topic] = counts.get(topic, 0) + n
-    return counts
-
-
-def _published(log_dir: Path) -> dict[str, int]:
-    """What the nodes say they published ("published {...}" at the end of each node's log;
-    a respawned node's processes add up)."""
-    out: dict[str, int] = {}
-    for log in log_dir.rglob("*.log"):
-        for line in log.read_text(errors="replace").splitlines():
-            if line.startswith("published "):
-                for topic, n in json.loads(line[len("published "):]).items():
-                    out[topic] = out.get(topic, 0) + int(n)
-    return out
 
 
 def main(argv=None) -> int:

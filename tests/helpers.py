@@ -124,6 +124,13 @@ def plant_pid(log_dir: Path) -> int:
     raise AssertionError(f"no plant process of the run in {log_dir}")
 
 
+def domain_ports(ports: set[int], domain: int) -> set[int]:
+    """Those of `ports` in `domain`'s band, 7400 + 250 domain and the 249 after it (RTPS 9.6.1.1 with the default
+    port gains: its participants' unicast ports)."""
+    first = 7400 + 250 * domain
+    return {port for port in ports if first <= port < first + 250}
+
+
 def hosts_skip(loss: bool = False) -> str | None:
     if os.geteuid() != 0:
         return "simulated hosts need root (network namespaces): CI runs as root"

@@ -254,3 +254,46 @@ def test_ctrl_c_or_sigterm_finish_a_complete_file(tmp_path, sig, ros_domain):
     bi = reader.info(bag)  # has a summary: the writer finished
     assert bi.topics["/chatter_state"].count >= 100
     assert f'"/chatter_state": {bi.topics["/chatter_state"].count}' in err  # what the recorder says it wrote
+
+
+def test_the_writer_holds_its_memory_flat_however_many_chunks_it_writes(tmp_path):
+    """The chunk indexes wait on disk for the summary: 2,000 chunks of 30 topics add no memory
+    (in the mcap package's list they would hold about 6 MB), and the summary still indexes every
+    chunk, so both independent readers read every message."""
+    import struct
+    import tracemalloc
+
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    path = tmp_path / "long.mcap"
+    w = BagWriter(path)
+    topics = [f"/caterpillar/t{k}" for k in range(30)]
+    for topic in topics:
+        w.add_topic(topic, "std_msgs/msg/Float64")
+    payload = b"\x00\x01\x00\x00" + struct.pack("<d", 0.5)  # CDR little-endian: a Float64 of 0.5
+    t = [0]
+
+    def chunks(n: int) -> None:
+        for _ in range(n):
+            for topic in topics:
+                t[0] += 1000
+                w.write(topic, payload, t[0])
+            w.flush()
+
+    chunks(100)
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    chunks(2000)
+    grown = tracemalloc.get_traced_memory()[0] - before
+    tracemalloc.stop()
+    w.close()
+    assert grown < 300_000, f"{grown} bytes more after 2,000 chunks"
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        assert len(summary.chunk_indexes) == 2100 and summary.statistics.message_count == 2100 * 30
+        f.seek(0)
+        assert sum(1 for _ in make_reader(f).iter_messages()) == 2100 * 30
+    with AnyReader([path]) as r:
+        values = [r.deserialize(raw, conn.msgtype).data for conn, _, raw in r.messages()]
+    assert len(values) == 2100 * 30 and set(values) == {0.5}

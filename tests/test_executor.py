@@ -205,3 +205,43 @@ def test_a_subscription_that_is_never_empty_keeps_neither_the_others_nor_the_slo
     assert other_at and other_at[0] <= 200, other_at  # within the first rounds, not after the backlog
     # 3,000 ms of work went by: the 1 s timer fired during it, not once after it
     assert len([n for n in slow_at if n < 3000]) >= 2, slow_at
+
+
+def test_a_process_that_cannot_keep_up_serves_its_slow_timers_while_it_drains_its_subscriptions(ctx):
+    """The plant of a real-time run that cannot keep up: its tick (here a 5 ms timer whose callback takes
+    8 ms) is due at every check, so it runs between every two messages of its subscriptions (here four,
+    each with a backlog), and one round of 4 x 64 messages lasts seconds. The 100 ms timer (as the
+    plant's 1 s status) must still fire within it: a plant whose status waited for its rounds went
+    unheard for up to 9.6 s in a 2-hour soak, and the other hosts took it for lost after 10."""
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Int32
+
+    qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+    node = rclpy.create_node("wse_behind", context=ctx)
+    pubs = [node.create_publisher(Int32, f"in_{k}", qos) for k in range(4)]
+    fast, slow, got = [], [], []
+
+    def busy():
+        t = time.monotonic()
+        while time.monotonic() - t < 0.008:
+            pass
+        fast.append(t)
+
+    for k in range(4):
+        node.create_subscription(Int32, f"in_{k}", lambda m: got.append(m.data), qos)
+    ex = _executor(ctx, [node])
+    _spin_until(ex, lambda: all(p.get_subscription_count() == 1 for p in pubs))
+    for p in pubs:
+        for i in range(1000):
+            p.publish(Int32(data=i))
+    for p in pubs:
+        assert p.wait_for_all_acked(rclpy.duration.Duration(seconds=10)), "the backlog did not reach the reader"
+    node.create_timer(0.005, busy)
+    node.create_timer(0.1, lambda: slow.append(time.monotonic()))
+    _spin_until(ex, lambda: len(fast) >= 10, timeout=30.0)  # overdue from here on
+    n0, m0 = len(slow), len(got)
+    _spin_until(ex, lambda: len(fast) >= 260, timeout=60.0)  # 250 busy calls: at least 2 s, whatever the machine
+    assert len(got) - m0 < 4 * 1000, "the backlog ran dry: the rounds were not long"
+    # 20 or more of its 100 ms periods went by; before, it fired once a round (4 x 64 ticks, 2 s or more)
+    assert len(slow) - n0 >= 8, (len(slow) - n0, len(fast), len(got) - m0)

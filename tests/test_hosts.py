@@ -28,6 +28,16 @@ from tests.conftest import UNTIL_STOPPED
 from tests.helpers import needs_hosts, reference_at_stop, run_on_hosts, wait_running
 
 EXE = os.path.join(os.path.dirname(sys.executable), "caterpillar")
+# the short soak: its length and warm-up, and the growth it resolves (MB/h). Bounded growth still
+# settling after the warm-up (DDS histories of depth 1000 filling, the allocator's steps) read as
+# up to 3.3 MB/h (least squares) in the recorder over such a window on a loaded machine here; the
+# median of slopes the bench reports leaves single steps out, and the leaks this test is for grew
+# 10-20 MB/h: 5 MB/h sits between the two. The 1-MB/h goal is the long run's
+SOAK_MINUTES, SOAK_WARMUP, SOAK_RESOLUTION = 6, 150, 5.0
+# N = 6 in the short form: at N = 12 with the bridge two cores run behind (a third to a half of the
+# ticks missed here), the readers' queues fill to their depth, and each new high-water mark is
+# a step of about 1 MB in the plant's memory, bounded, but as steep as a leak over minutes
+SOAK_MASSES = 6
 
 
 # ---------------------------------------------------------------------- pure
@@ -432,3 +442,46 @@ def test_a_run_through_the_discovery_server_equals_the_reference(ros_domain, tmp
     run = RunSpec.load(tmp_path / "run.yaml")
     assert run.discovery.server == "10.77.0.1:11811"
     assert "Server is running" in (tmp_path / "host0" / "discovery_server.log").read_text()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.alone  # a real-time run on 3 hosts with the bridge takes both cores: nothing beside it
+@pytest.mark.timeout(SOAK_MINUTES * 60 + 300)
+@needs_hosts()
+def test_the_short_soak_sees_a_leak_and_nothing_of_the_run_grows_like_it(tmp_path, leaves_nothing):
+    """bench/soak.py for a few minutes (N = 6 on 3 hosts, real time, recorder, Foxglove bridge and
+    client): every process of the run is sampled; a control process leaking SOAK_RESOLUTION MB an
+    hour is seen growing at about that, and no process of the run grows as fast; the recording
+    holds every message published and reads through; /dev/shm has no Fast DDS file left. A
+    monitor that kept every body sample, or a recorder that kept every chunk index in memory,
+    grew 10-20 MB an hour and fails here."""
+    bench = Path(__file__).resolve().parents[1] / "bench" / "soak.py"
+    report_path = tmp_path / "soak.json"
+    proc = subprocess.Popen([sys.executable, str(bench), "--minutes", str(SOAK_MINUTES), "--warmup", str(SOAK_WARMUP),
+                             "--masses", str(SOAK_MASSES),
+                             "--control-leak", str(SOAK_RESOLUTION), "--work-dir", str(tmp_path / "run"),
+                             "--json", str(report_path)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        _, err = proc.communicate(timeout=SOAK_MINUTES * 60 + 240)
+    finally:
+        _reap(proc)  # on any way out: SIGINT first (the bench removes its hosts), then SIGKILL
+    assert proc.returncode == 0, err[-3000:]
+    report = json.loads(report_path.read_text())
+    procs = {p["name"]: p for p in report["processes"]}
+    run = [p for p in report["processes"] if not p["observer"]]
+    names = {p["name"].split(" (")[0] for p in run}
+    assert {"plant", "recorder", "foxglove bridge", "host0 launcher", "host1 launcher", "host2 launcher"} <= names
+    assert {f"segment_{k}" for k in range(SOAK_MASSES - 1)} <= names, names
+    control = procs[f"control leak ({SOAK_RESOLUTION:g} MB/h)"]
+    assert 0.7 * SOAK_RESOLUTION < control["rss_growth_mb_per_h"] < 1.3 * SOAK_RESOLUTION, control
+    growing = {p["name"]: (round(p["rss_growth_mb_per_h"], 2), round(p["rss_growth_ls_mb_per_h"], 2)) for p in run
+               if p["rss_growth_mb_per_h"] > SOAK_RESOLUTION}
+    series = {k: v["rss_mb"] for k, v in report["series"].items() if k.split(" [")[0] in growing}
+    assert not growing, f"growing like a leak (MB/h, median of slopes and least squares): {growing}; RSS: {series}"
+    assert all(p["fds_end"] <= p["fds_start"] and p["threads_end"] <= p["threads_start"] for p in run), run
+    rec = report["recording"]
+    assert rec["messages"] > 100_000 and not rec["missing"], rec
+    assert rec["mcap_read"] == rec["messages"] == rec["rosbags_read"], rec
+    assert report["shm"]["after"]["fastdds_files"] == 0 and report["shm"]["max_during"] > 0, report["shm"]
+    assert report["foxglove_received"] > 10_000 and report["missed"]["ticks"] > 0

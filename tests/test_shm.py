@@ -123,3 +123,30 @@ def test_a_port_nobody_holds_open_goes_but_not_while_its_mutex_is_held(tmp_path)
     result = shm.clean()  # given back: a port file with no lock and nobody mapping it goes
     assert not base.exists() and base.name in result.ports
     assert not (shm.SHM / f"sem.fastrtps_port{port}_mutex").exists()
+
+
+def test_a_respawned_process_gets_the_highest_participant_id_whose_port_nobody_left_behind(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from caterpillar_bringup.net import dds
+
+    def user_port(domain, participant):  # RTPS 9.6.1.1: PB + DG d + d3 + PG id, with 7400, 250, 11, 2
+        return 7400 + 250 * domain + 11 + 2 * participant
+
+    assert dds.unused_participant_id(7, tmp_path) == 119  # the highest whose ports stay in domain 7's band
+    for participant in (119, 118):
+        (tmp_path / f"fastrtps_port{user_port(7, participant)}").touch()
+    (tmp_path / f"fastrtps_port{user_port(8, 117)}").touch()  # another domain's port
+    (tmp_path / f"fastrtps_port{user_port(7, 117) - 1}").touch()  # id 117's discovery port: not where user data goes
+    assert dds.unused_participant_id(7, tmp_path) == 117
+    for participant in range(64, 118):
+        (tmp_path / f"fastrtps_port{user_port(7, participant)}").touch()
+    assert dds.unused_participant_id(7, tmp_path) is None  # none left: Fast DDS picks one as it would
+
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    profile = ET.fromstring(dds.profile_xml(20.0, participant_id=117))
+    assert profile.find("d:profiles/d:participant/d:rtps/d:participantID", ns).text == "117"
+    assert profile.find("d:profiles/d:participant", ns).get("is_default_profile") == "true"
+    assert profile.find("d:profiles/d:data_writer/d:times/d:heartbeatPeriod", ns) is not None  # the lossy links' too
+    plain = ET.fromstring(dds.profile_xml(0.0))
+    assert plain.find("d:profiles/d:participant", ns) is None and plain.find("d:profiles/d:data_writer", ns) is None

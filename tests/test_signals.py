@@ -181,3 +181,26 @@ def test_a_node_close_stuck_holding_the_interpreter_ends_with_its_status_and_sta
     assert p.returncode == 4, (p.returncode, p.stdout, p.stderr)
     assert p.stdout == "", p.stdout
     assert "Timeout (0:00:03" in p.stderr and "in destroy_node" in p.stderr, p.stderr
+
+
+def test_a_plant_that_completed_its_run_then_went_past_its_shutdown_bound_ends_the_run_with_a_warning(
+        tmp_path, capsys):
+    """Fast DDS's teardown can hold a process after its run is complete and every message is out;
+    the process's bound then ends it with status 1 and the stacks on its log. The launcher counts
+    that run complete and says so; any other status 1 is the failure it was."""
+    from types import SimpleNamespace
+
+    from caterpillar_bringup.run import launch
+
+    log = tmp_path / "plant.log"
+    log.write_text("[INFO] run complete at tick 300\npublished {}\n[INFO] shutting down at tick 300: the simulated "
+                   "chain holds still\nTimeout (0:00:04)!\nThread 0x00007f732ee8b4c0 (most recent call first):\n"
+                   "  <no Python frame>\n")
+    plant, complete = SimpleNamespace(log=log), SimpleNamespace(plant_state="complete")
+    assert launch.completed_then_held(plant, 1, complete)
+    assert "completed the run, then its shutdown went past its bound" in capsys.readouterr().err
+    assert not launch.completed_then_held(plant, 1, SimpleNamespace(plant_state="running"))
+    assert not launch.completed_then_held(plant, 5, complete)
+    log.write_text("Timeout (0:00:04)!\nThread 0x01 (most recent call first):\n  File \"node.py\", line 3\n")
+    assert not launch.completed_then_held(plant, 1, complete)  # a hang before its shutdown: a failure
+    assert capsys.readouterr().err == ""

@@ -6,8 +6,7 @@ was measured. It moves the motors: to mid-range, to the top of the range, and ba
 to rest (angle_min of the calibration, full length), so run it with the robot free.
 
     handshake          HELLO_ACK with protocol 1 and the configured segment count
-    hello              every HELLO answered, round trip p99 < 50 ms
-    sensor rate        SENSOR frames at the advertised rate (within 10 %)
+    hello              every HELLO answered, round trip p99 < 50 ms (or the bound given)
     sensor frames      n per SENSOR = segment count; board time increasing
     stream clean       no bad frames and no sequence gaps from the board
     command applied    the encoders reach a mid-range command (within 5 % of the range) in 2 s
@@ -17,6 +16,7 @@ to rest (angle_min of the calibration, full length), so run it with the robot fr
                        cleared within 100 ms of the next COMMAND
     status             STATUS at least once a second, with the sequence of the last command applied
     command latency    COMMAND -> next SENSOR p50 / p99 (measured, not judged)
+    sensor rate        SENSOR frames at the advertised rate (within 10 %), over the whole check
 
 Pure Python on top of SerialBackend; no ROS.
 """
@@ -116,6 +116,7 @@ class _Bench:
     mid: np.ndarray
     hi: np.ndarray
     tol: np.ndarray
+    round_trip_ms: float = 50.0
 
     @property
     def ack(self):
@@ -123,10 +124,13 @@ class _Bench:
         return self.hw.ack
 
 
-def check_board(port: str, n_segments: int = 4, calibration: Calibration | None = None) -> list[Check]:
+def check_board(port: str, n_segments: int = 4, calibration: Calibration | None = None,
+                round_trip_ms: float = 50.0) -> list[Check]:
     """Check the board on `port` against PROTOCOL.md: one Check per clause, in the order of the module
     docstring. It moves the motors. A failed handshake gives that one Check; a link that fails later adds a
-    failed "link" Check after the clauses run so far. The port is closed at the end."""
+    failed "link" Check after the clauses run so far. The port is closed at the end. `round_trip_ms`: the
+    hello clause's bound on the p99 round trip (PROTOCOL.md's 50 ms; more for a link with a latency of
+    its own)."""
     cal = calibration or Calibration.default(n_segments)
     t_begin = time.monotonic()
     try:
@@ -138,7 +142,8 @@ def check_board(port: str, n_segments: int = 4, calibration: Calibration | None 
                                         f"{a.n_segments} segments, sensor rate {a.sensor_rate_hz} Hz, "
                                         f"command timeout {a.command_timeout_ms} ms")]
     lo, hi = np.asarray(cal.angle_min), np.asarray(cal.angle_max)
-    bench = _Bench(hw, _Probe(hw), t_begin, rest=lo, mid=(lo + hi) / 2, hi=hi, tol=0.05 * (hi - lo))
+    bench = _Bench(hw, _Probe(hw), t_begin, rest=lo, mid=(lo + hi) / 2, hi=hi, tol=0.05 * (hi - lo),
+                   round_trip_ms=round_trip_ms)
     try:
         for clause in CLAUSES:
             results += clause(bench)
@@ -151,7 +156,7 @@ def check_board(port: str, n_segments: int = 4, calibration: Calibration | None 
 
 
 def _hello(b: _Bench) -> list[Check]:
-    """Round trips: 20 HELLOs, each answered within 200 ms, p99 under 50 ms."""
+    """Round trips: 20 HELLOs, each answered within 200 ms, p99 under the bound (50 ms)."""
     rtts, unanswered = [], 0
     for _ in range(20):
         t0 = time.monotonic()
@@ -163,23 +168,19 @@ def _hello(b: _Bench) -> list[Check]:
         else:
             rtts.append(time.monotonic() - t0)
     r = np.array(rtts or [np.inf]) * 1e3
-    return [Check("hello", unanswered == 0 and np.percentile(r, 99) < 50,
+    return [Check("hello", unanswered == 0 and np.percentile(r, 99) < b.round_trip_ms,
                   f"{len(rtts)}/20 answered, round trip p50 {np.median(r):.1f} ms, p99 {np.percentile(r, 99):.1f} ms")]
 
 
 def _sensor_stream(b: _Bench) -> list[Check]:
-    """The sensor stream at rest: its rate within 10 % of the advertised one, every frame of the right
-    size, the board's time increasing."""
-    probe, a = b.probe, b.ack
-    n_before, t0 = len(probe.sensors), time.monotonic()
+    """The sensor stream at rest for 1 s: every frame of the right size, the board's time increasing."""
+    probe = b.probe
+    n_before = len(probe.sensors)
     probe.run_for(1.0, command=b.rest)
     stream = probe.sensors[n_before:]
-    rate = len(stream) / (time.monotonic() - t0)
     board_t = [s.board_time_us for _, s in stream]
     increasing = all(y > x for x, y in zip(board_t, board_t[1:]))
-    return [Check("sensor rate", abs(rate - a.sensor_rate_hz) <= 0.1 * a.sensor_rate_hz,
-                  f"{rate:.0f} SENSOR/s, advertised {a.sensor_rate_hz}"),
-            Check("sensor frames", probe.wrong_n == 0 and increasing and len(stream) > 0,
+    return [Check("sensor frames", probe.wrong_n == 0 and increasing and len(stream) > 0,
                   f"{probe.wrong_n} with a wrong segment count; board time "
                   f"{'increasing' if increasing else 'NOT increasing'}")]
 
@@ -281,6 +282,17 @@ def _status(b: _Bench) -> list[Check]:
                   f"applied {echoed} (sent {last_seq})")]
 
 
+def _sensor_rate(b: _Bench) -> list[Check]:
+    """SENSOR frames received from the first to the last of the check (about 6 s) over that time, within
+    10 % of the advertised rate: over seconds, a host that read the line late for a moment (a busy
+    machine's tty worker) shifts a few frames, not a tenth of them."""
+    sensors, a = b.probe.sensors, b.ack
+    span = sensors[-1][0] - sensors[0][0] if len(sensors) > 1 else 0.0
+    rate = (len(sensors) - 1) / span if span > 0 else 0.0
+    return [Check("sensor rate", abs(rate - a.sensor_rate_hz) <= 0.1 * a.sensor_rate_hz,
+                  f"{rate:.0f} SENSOR/s over {span:.1f} s, advertised {a.sensor_rate_hz}")]
+
+
 def _stream_clean(b: _Bench) -> list[Check]:
     """No bad frame and no sequence gap from the board over the whole check."""
     d = b.hw.decoder
@@ -291,4 +303,4 @@ def _stream_clean(b: _Bench) -> list[Check]:
 
 # the clauses after the handshake, in PROTOCOL.md's (and the module docstring's) order
 CLAUSES = (_hello, _sensor_stream, _command_applied, _clamping, _bad_frame, _command_timeout, _command_latency,
-           _status, _stream_clean)
+           _status, _sensor_rate, _stream_clean)

@@ -88,6 +88,7 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
 EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_HARDWARE, EXIT_MIXED = (runtime.EXIT_TIMEOUT, runtime.EXIT_DISCOVERY,
                                                      runtime.EXIT_HARDWARE, runtime.EXIT_MIXED)
 WAITING_STATUS_PERIOD = 0.2  # s: the plant's status while it waits for its graph (else once a second)
+GRAPH_WAIT_LOG_S = 10.0  # s: while the graph is incomplete, what it lacks is logged this often
 WATCH_PERIOD = 0.05  # s: the plant's watch (discovery, stalls, and a share of the graph check)
 GRAPH_CHECK_SHARES = 20  # the graph check spreads over this many watches: every own topic once a second
 STALE_TICKS = 5  # real time: an input older than this many control periods counts the tick as lost
@@ -153,7 +154,8 @@ class TickTiming:
     def __init__(self, dt: float) -> None:
         self.dt = dt
         self.late = self.missed = 0
-        self.jitter: collections.deque = collections.deque(maxlen=10_000)
+        self.jitter = np.zeros(10_000)  # a ring of the last intervals' jitter (allocated once: flat memory)
+        self.n_jitter = 0
         self.max = 0.0
         self.t0: float | None = None  # monotonic time of the first tick
         self.prev: float | None = None
@@ -178,8 +180,10 @@ class TickTiming:
             self.t0 = now
         elif self.prev is not None:
             interval = now - self.prev
-            self.jitter.append(abs(interval - self.dt))
-            self.max = max(self.max, self.jitter[-1])
+            j = abs(interval - self.dt)
+            self.jitter[self.n_jitter % len(self.jitter)] = j
+            self.n_jitter += 1
+            self.max = max(self.max, j)
             self.missed += max(0, round(interval / self.dt) - 1)
             if interval > 1.5 * self.dt:
                 self.late += 1
@@ -187,7 +191,7 @@ class TickTiming:
 
     def stats(self) -> dict:
         """late, missed and stale-input ticks; jitter p50, p99 and max in ms."""
-        j = np.array(self.jitter or [0.0])
+        j = self.jitter[:min(self.n_jitter, len(self.jitter))] if self.n_jitter else np.zeros(1)
         return {"late": self.late, "missed": self.missed, "stale_input_ticks": self.stale_input_ticks,
                 "jitter_p50_ms": float(np.percentile(j, 50) * 1e3), "jitter_p99_ms": float(np.percentile(j, 99) * 1e3),
                 "jitter_max_ms": float(self.max * 1e3)}
@@ -435,6 +439,7 @@ class PlantNode(LifecycleNode):
         self._next_graph_check = 0.0
         self._next_waiting_status = 0.0
         self.t_start = time.monotonic()
+        self._next_missing_log = self.t_start + GRAPH_WAIT_LOG_S
         self.last_progress = time.monotonic()
         self.timing = TickTiming(self.dt)
         self.link_down = False
@@ -529,7 +534,8 @@ class PlantNode(LifecycleNode):
             self._next_waiting_status = now + WAITING_STATUS_PERIOD
             self._publish_diagnostics()
         if not self.ready:
-            if not self.missing_peers():
+            missing = self.missing_peers()
+            if not missing:
                 self._check_graph(now, self.watch.topics)  # and all as the run starts: a short run is checked too
                 self.ready = True
                 self.last_progress = now
@@ -538,7 +544,10 @@ class PlantNode(LifecycleNode):
                     self._lockstep()
             elif now - self.t_start > self.discovery_timeout:
                 raise PlantFailure(f"{self.get_fully_qualified_name()}: graph incomplete after "
-                                   f"{self.discovery_timeout:g} s: {', '.join(self.missing_peers())}", EXIT_DISCOVERY)
+                                   f"{self.discovery_timeout:g} s: {', '.join(missing)}", EXIT_DISCOVERY)
+            elif now >= self._next_missing_log:  # a long wait says what it waits for before it fails on it
+                self._next_missing_log = now + GRAPH_WAIT_LOG_S
+                self.get_logger().info(f"waiting {now - self.t_start:.0f} s for the graph: {', '.join(missing)}")
             return
         # the first ticks may wait for segment-to-segment discovery the plant cannot see
         limit = self.timeout if self.tick >= 3 else self.startup_timeout

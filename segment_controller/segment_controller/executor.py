@@ -14,6 +14,9 @@ every message that arrived before it. This executor
     keeps the others, the slow timers or the services waiting for more than a round;
   * runs due timers before any message, and between two messages checks (one C call per
     timer) whether a timer came due, so a real-time tick waits for at most one callback;
+    when it ran one there and a slow period is overdue, it polls the slow timers too: a
+    process that cannot keep up (its tick due at every check) drains its subscriptions with
+    a tick between every two messages, and one round can last seconds;
   * polls, without waiting, what is many and rarely ready: timers of a period of
     4 x `slow_period` or more and the services (parameter services: six per node) every
     `slow_period` seconds (20 ms), the waitables (QoS event handlers: one or two per
@@ -47,7 +50,7 @@ class WaitSetExecutor(Executor):
         self.slow_period, self.event_period, self.drain_max = slow_period, event_period, drain_max
         self.slow_guard = 0.002  # s: the polls wait while a waited-on timer is due sooner than this
         self._dirty = True
-        self._next_slow = self._next_events = 0.0
+        self._next_slow = self._next_events = self._next_slow_timers = 0.0
 
     # rclpy calls wake() when an entity of an added node is created or destroyed
     def wake(self) -> None:
@@ -171,6 +174,8 @@ class WaitSetExecutor(Executor):
             self._result(s.callback(got[0]) if only else s.callback(*got))
             if self._due_at is not None and time.monotonic() >= self._due_at:  # a timer first
                 self._run_timers(self._timers)
+                if time.monotonic() >= self._next_slow_timers + self.slow_period:  # and the slow ones, overdue
+                    self._poll_slow_timers()
 
     def _take_response(self, c) -> None:
         header, response = c.handle.take_response(c.srv_type.Response)
@@ -183,6 +188,18 @@ class WaitSetExecutor(Executor):
         future._set_executor(self)
         future.set_result(response)
 
+    def _poll_slow_timers(self) -> None:
+        """The slow timers alone, without waiting, in the middle of a round (not the services: a service
+        may make or destroy entities that the round is going through)."""
+        ws = self._slow
+        ws.clear_entities()
+        for t in self._slow_timers:
+            ws.add_timer(t.handle)
+        ws.wait(0)
+        for p in ws.get_ready_entities("timer"):
+            self._call_timer(self._timer_of[p])
+        self._next_slow_timers = time.monotonic()
+
     def _poll_slow(self) -> None:
         """The slow timers and the services, without waiting."""
         ws = self._slow
@@ -194,6 +211,7 @@ class WaitSetExecutor(Executor):
         ws.wait(0)
         for p in ws.get_ready_entities("timer"):
             self._call_timer(self._timer_of[p])
+        self._next_slow_timers = time.monotonic()
         for p in ws.get_ready_entities("service"):
             srv = self._service_of[p]
             request, header = srv.handle.service_take_request(srv.srv_type.Request)

@@ -5,14 +5,22 @@ one `cdr` channel per topic with the metadata rosbag2 (Jazzy) writes:
 `offered_qos_profiles` (YAML list) and `topic_type_hash`. Chunks are short
 (flush() closes the current one), so a killed writer loses at most the chunk
 in progress.
+
+Memory does not grow with the recording: the mcap package's writer keeps one chunk index per
+chunk in a list until it writes the summary (about 3 kB each in Python objects at 30 topics;
+16 MB an hour for a recorder closing a chunk every 0.5 s). Here each index is serialized as it
+comes and kept in an anonymous temporary file, and read back into the summary at the end.
 """
 
 from __future__ import annotations
 
+import struct
+import tempfile
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Iterator
 
 import yaml
+from mcap.data_stream import RecordBuilder
 from mcap.writer import CompressionType, Writer
 
 from . import schema
@@ -35,6 +43,54 @@ def default_qos(reliability: str = "reliable", durability: str = "volatile", dep
             "liveliness_lease_duration": dict(INFINITE), "avoid_ros_namespace_conventions": False}
 
 
+class SpilledRecords:
+    """A list of MCAP records (anything with `write(RecordBuilder)`, as the writer's chunk indexes)
+    kept serialized in an anonymous temporary file: `append` writes one, iterating reads them back
+    in order as records that write their own bytes."""
+
+    def __init__(self) -> None:
+        self._file = tempfile.TemporaryFile(prefix="caterpillar-mcap-index-")
+        self._n = 0
+
+    def append(self, record) -> None:
+        """Serialize one record to the file."""
+        builder = RecordBuilder()
+        record.write(builder)
+        self._file.write(builder.end())
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self) -> Iterator["RawRecord"]:
+        self._file.flush()
+        self._file.seek(0)
+        for _ in range(self._n):
+            head = self._file.read(9)  # opcode (1 byte) and length (8)
+            (length,) = struct.unpack_from("<Q", head, 1)
+            yield RawRecord(head + self._file.read(length))
+        self._file.seek(0, 2)
+
+    def close(self) -> None:
+        """Remove the file."""
+        self._file.close()
+
+
+class RawRecord:
+    """One serialized MCAP record that writes itself as it is."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def write(self, builder: RecordBuilder) -> None:
+        """Its bytes into `builder`."""
+        builder.write(self.data)
+
+
+# the mcap package's writer keeps its chunk indexes in this list (mcap 1.6, pinned in requirements.txt)
+_CHUNK_INDEXES = "_Writer__chunk_indices"
+
+
 class BagWriter:
     """An MCAP file being written in the rosbag2 layout; BagError if `path` is not a writable .mcap file."""
     def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, compression: str = "zstd") -> None:
@@ -48,6 +104,10 @@ class BagWriter:
             raise BagError(f"cannot write recording {self.path}: {exc.strerror}") from None
         comp = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}[compression]
         self._w = Writer(self._fh, chunk_size=chunk_size, compression=comp)
+        self._spilled = None
+        if isinstance(getattr(self._w, _CHUNK_INDEXES, None), list):  # another mcap version: kept in memory
+            self._spilled = SpilledRecords()
+            setattr(self._w, _CHUNK_INDEXES, self._spilled)
         self._w.start(profile="ros2", library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
@@ -99,5 +159,9 @@ class BagWriter:
         """Finish the file (summary and index) and close it; later calls do nothing."""
         if not self._closed:
             self._closed = True
-            self._w.finish()
-            self._fh.close()
+            try:
+                self._w.finish()
+            finally:
+                self._fh.close()
+                if self._spilled is not None:
+                    self._spilled.close()

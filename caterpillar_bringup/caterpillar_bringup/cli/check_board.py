@@ -14,6 +14,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("port")
     p.add_argument("--segments", type=int, default=4)
     p.add_argument("--calibration", metavar="YAML", help="actuator range and offsets (default: the defaults)")
+    p.add_argument("--round-trip-ms", type=float, default=50.0, metavar="MS",
+                   help="the hello check's bound on the p99 round trip (default 50, the protocol's); more for a "
+                        "link with a latency of its own (a radio link, or an emulator on a busy machine)")
     p.add_argument("--json", action="store_true")
 
 
@@ -26,7 +29,10 @@ def main(args: argparse.Namespace) -> int:
     from plant_sim.serial_backend import Calibration
 
     cal = Calibration.load(args.calibration, args.segments) if args.calibration else None
-    results = check_board(args.port, args.segments, cal)
+    if not args.round_trip_ms > 0:
+        print(f"caterpillar check-board: --round-trip-ms must be positive, not {args.round_trip_ms}", file=sys.stderr)
+        return 2
+    results = check_board(args.port, args.segments, cal, round_trip_ms=args.round_trip_ms)
     if args.json:
         print(json.dumps([dataclasses.asdict(c) for c in results]))
     else:

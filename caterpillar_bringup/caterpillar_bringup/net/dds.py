@@ -40,19 +40,51 @@ def endpoint_profiles_xml(heartbeat_ms: float) -> str:
 """
 
 
-def profile_xml(heartbeat_ms: float) -> str:
-    """The Fast DDS XML profiles file for lossy links (no endpoint profiles when heartbeat_ms <= 0)."""
+def participant_profile_xml(participant_id: int) -> str:
+    """The default participant profile (inside <profiles>) that gives the participant the id `participant_id`."""
+    return f"""    <participant profile_name="caterpillar_participant" is_default_profile="true">
+      <rtps><participantID>{participant_id}</participantID></rtps>
+    </participant>
+"""
+
+
+def profile_xml(heartbeat_ms: float, participant_id: int | None = None) -> str:
+    """The Fast DDS XML profiles file for lossy links (no endpoint profiles when heartbeat_ms <= 0), with
+    `participant_id` the participant's id (else Fast DDS picks the lowest free one)."""
+    participant = participant_profile_xml(participant_id) if participant_id is not None else ""
     return f"""<?xml version="1.0" encoding="UTF-8" ?>
-<!-- caterpillar: reliable repair for lossy links (caterpillar_bringup/net/dds.py) -->
+<!-- caterpillar: reliable repair for lossy links, a respawned process's participant id (caterpillar_bringup/net/dds.py) -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
-{endpoint_profiles_xml(heartbeat_ms)}  </profiles>
+{endpoint_profiles_xml(heartbeat_ms)}{participant}  </profiles>
 </dds>
 """
 
 
-def write_profile(directory: Path, heartbeat_ms: float) -> Path:
-    """Write the profile to `directory`/fastdds_profile.xml; return its path."""
-    path = Path(directory) / "fastdds_profile.xml"
-    path.write_text(profile_xml(heartbeat_ms))
+def write_profile(directory: Path, heartbeat_ms: float, participant_id: int | None = None,
+                  name: str = "fastdds_profile.xml") -> Path:
+    """Write the profile (`profile_xml`) to `directory`/`name`; return its path."""
+    path = Path(directory) / name
+    path.write_text(profile_xml(heartbeat_ms, participant_id))
     return path
+
+
+# RTPS 9.6.1.1 with Fast DDS's port gains: a participant's user-data unicast port on `domain`; ids above
+# MAX_PARTICIPANT_ID would run into the next domain's ports
+MAX_PARTICIPANT_ID = 119
+
+
+def user_unicast_port(domain: int, participant_id: int) -> int:
+    """The port of a participant's user-data unicast locator (UDP, and the shared-memory port of that number)."""
+    return 7400 + 250 * domain + 11 + 2 * participant_id
+
+
+def unused_participant_id(domain: int, shm_dir: Path = Path("/dev/shm"), lowest: int = 64) -> int | None:
+    """The highest participant id on `domain` whose shared-memory port is not in `shm_dir`: no process on
+    this machine listens there now or did (a port outlives its listener), None if all from `lowest` up have one.
+    Fast DDS gives a new participant the lowest free id, so a process started after one that was killed
+    gets the killed one's id and opens its port, which the live writers still have mapped."""
+    for pid in range(MAX_PARTICIPANT_ID, lowest - 1, -1):
+        if not (Path(shm_dir) / f"fastrtps_port{user_unicast_port(domain, pid)}").exists():
+            return pid
+    return None

@@ -70,27 +70,39 @@ def locked(path: Path) -> bool:
     return False
 
 
-def participants(shm_dir: Path = SHM) -> set[int]:
-    """The processes that hold a lock on a Fast DDS lock file in `shm_dir` (/proc/locks): every live
-    participant holds its data segment's, so any process that maps a port of Fast DDS is one of them."""
-    inodes = set()
+def lock_holders(shm_dir: Path = SHM) -> dict[str, set[int]]:
+    """The Fast DDS lock files in `shm_dir` that a process holds (/proc/locks), each with the processes
+    that hold it."""
+    names = {}
     for entry in os.scandir(shm_dir):
         if _SEGMENT_LOCK.match(entry.name) or _PORT_LOCK.match(entry.name):
             try:
-                inodes.add(entry.inode())
+                names[entry.inode()] = entry.name
             except FileNotFoundError:
                 continue
-    pids = set()
+    holders: dict[str, set[int]] = {}
     with open("/proc/locks", encoding="ascii", errors="replace") as f:
         for line in f:  # "1: FLOCK  ADVISORY  WRITE 3210 00:19:12345 0 EOF" (a waiter has "->" first)
             fields = line.split()
             at = next((k for k, v in enumerate(fields) if v in ("FLOCK", "POSIX", "OFDLCK")), None)
             if at is None or len(fields) < at + 5:
                 continue
-            pid, where = fields[at + 3], fields[at + 4]
-            if pid.isdigit() and where.rsplit(":", 1)[-1].isdigit() and int(where.rsplit(":", 1)[-1]) in inodes:
-                pids.add(int(pid))
-    return pids
+            pid, inode = fields[at + 3], fields[at + 4].rsplit(":", 1)[-1]
+            if pid.isdigit() and inode.isdigit() and int(inode) in names:
+                holders.setdefault(names[int(inode)], set()).add(int(pid))
+    return holders
+
+
+def participants(shm_dir: Path = SHM) -> set[int]:
+    """The processes that hold a lock on a Fast DDS lock file in `shm_dir` (/proc/locks): every live
+    participant holds its data segment's, so any process that maps a port of Fast DDS is one of them."""
+    return set().union(*lock_holders(shm_dir).values())
+
+
+def listened_ports(pid: int, shm_dir: Path = SHM) -> set[int]:
+    """The shared-memory ports process `pid` listens on: those whose lock file it holds."""
+    return {int(m.group(1)) for name, pids in lock_holders(shm_dir).items()
+            if pid in pids and (m := _PORT_LOCK.match(name))}
 
 
 def mapped_files(shm_dir: Path = SHM) -> set[str] | None:
@@ -208,4 +220,5 @@ def count(shm_dir: Path = SHM) -> int:
         return 0
 
 
-__all__ = ["Cleaned", "Semaphores", "clean", "count", "locked", "mapped_files", "participants", "SHM"]
+__all__ = ["Cleaned", "Semaphores", "clean", "count", "listened_ports", "lock_holders", "locked", "mapped_files",
+           "participants", "SHM"]

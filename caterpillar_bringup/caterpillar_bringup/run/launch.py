@@ -42,6 +42,7 @@ from .errors import DiscoveryFailed, InputMissing, LaunchError, NodeFailed, Plan
 from .lifecycle import PlantLifecycle
 from .options import MAX_DOMAIN, RunOptions
 from .runfile import NAMESPACE, Discovery, Part, RunSpec, all_parts, segment_name
+from .samples import BodySamples
 
 # Measured here: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, 23 segment processes
 # (25 participants with the plant and the launcher) discover each other, 47 do not
@@ -218,7 +219,7 @@ class Monitor:
     follow_state: bool = True
     announce: bool = False  # say "ready" on /diagnostics: the run's monitor part, which the plant waits for
     announcing: bool = True  # until a body state arrives, and again while a (respawned) plant waits
-    samples: dict[int, Any] = field(default_factory=dict)
+    samples: BodySamples = field(default_factory=BodySamples)  # bounded: a run of any length holds it flat
     last_tick: int = -1
     _last: Any = None  # the newest body state: its CDR bytes until somebody reads it (`last`)
     diagnostics: dict[str, float] | None = None  # the plant's realtime statistics
@@ -316,7 +317,7 @@ class Monitor:
             from caterpillar_msgs.msg import BodyState
 
             msg = deserialize_message(data, BodyState)
-            self.samples[head.tick] = (np.array(msg.position), np.array(msg.phase))
+            self.samples.add(head.tick, self.every, msg.position, msg.phase)
         if head.tick > self.last_tick:
             self.last_tick, self._last = head.tick, data
 
@@ -369,13 +370,11 @@ class Monitor:
     def summary(self, control_dt: float) -> dict[str, Any]:
         """The run's summary from the states heard so far. A stopped run's graph still runs while this
         is computed, and states keep arriving: the final state is taken once, and the samples copied."""
-        last, samples = self.last, dict(self.samples)
-        ticks = sorted(n for n in samples if last is None or n <= last.tick)
-        if not ticks or last is None:
+        last = self.last
+        ticks, x, theta = self.samples.arrays(upto=last.tick if last is not None else None)
+        if not len(ticks) or last is None:
             raise LaunchError("the monitor received no body state: nothing to summarise")
-        t = np.array(ticks) * control_dt
-        x = np.array([samples[n][0] for n in ticks])
-        theta = np.array([samples[n][1] for n in ticks])
+        t = ticks * control_dt
         # the tick of the final state: a stopped run ends where it was, and the reference can be run to it
         return {**analysis.summarize(t, x, theta, np.array(last.position), np.array(last.phase)),
                 "final_tick": int(last.tick)}
@@ -733,7 +732,7 @@ def _supervise(spec: RunSpec, children: list[Child], monitor: "Monitor", env: di
             plant = children[0]
             code = plant.proc.poll()
             if code is not None:
-                if code == 0:
+                if code == 0 or completed_then_held(plant, code, monitor):
                     return False
                 if not _respawns_plant(spec, plant, code, monitor):
                     raise _root_cause(children)
@@ -741,7 +740,7 @@ def _supervise(spec: RunSpec, children: list[Child], monitor: "Monitor", env: di
                 last = monitor.last
                 print(f"caterpillar launch: the plant exited with status {code}; respawning it from tick {last.tick}",
                       file=sys.stderr)
-                plant.start(env, extra=_resume_args(plant, last, run_dir, plant=True))
+                plant.start(respawn_env(spec, env, run_dir, plant), extra=_resume_args(plant, last, run_dir, plant=True))
                 manager.restart(time.monotonic())
         elif monitor.plant_state == "complete":
             return False
@@ -756,7 +755,7 @@ def _supervise(spec: RunSpec, children: list[Child], monitor: "Monitor", env: di
             if spec.respawn and ch.indices and ch.restarts < 5 and c != 2 and monitor.last is not None:
                 ch.restarts += 1
                 print(f"caterpillar launch: {ch.name}{where} exited with status {c}; respawning", file=sys.stderr)
-                ch.start(env, extra=_resume_args(ch, monitor.last, run_dir))
+                ch.start(respawn_env(spec, env, run_dir, ch), extra=_resume_args(ch, monitor.last, run_dir))
                 continue
             raise _root_cause(children, where=where)
         if bar is not None and monitor.last_tick >= 0:
@@ -850,6 +849,44 @@ def _check_plant_alive(monitor: "Monitor", spec: RunSpec, t_launch: float) -> No
 # a plant that ended with one of these is not respawned: a bad parameter, a stall or a graph that never
 # came together (the graph's, not the plant's), mixed inputs (another publisher)
 PLANT_FINAL_STATUSES = (EXIT_USAGE, EXIT_TIMEOUT, EXIT_DISCOVERY, EXIT_MIXED)
+
+
+def completed_then_held(plant: Child, code: int, monitor: "Monitor") -> bool:
+    """A plant that completed its run (its status said so) and then went past its own bound on its
+    shutdown (runtime.bound_shutdown: status 1, faulthandler's "Timeout (" with the stacks on its
+    log): Fast DDS's teardown held the process after every message was out. The run is complete;
+    the launcher says so in a warning, with the log that has the stacks."""
+    if code != 1 or monitor.plant_state != "complete":
+        return False
+    try:
+        tail = plant.log.read_text(errors="replace")[-20_000:]
+    except OSError:
+        return False
+    if "Timeout (" not in tail.partition("shutting down")[2]:
+        return False
+    print(f"caterpillar launch: warning: the plant completed the run, then its shutdown went past its bound "
+          f"(held in Fast DDS's teardown; the stacks are in {plant.log})", file=sys.stderr)
+    return True
+
+
+def respawn_env(spec: RunSpec, env: dict[str, str], run_dir: Path, child: Child) -> dict[str, str]:
+    """The environment of a respawned process: the run's, with a DDS profile that gives its participant
+    an id no process on this machine has used on the run's domain (net/dds.py: unused_participant_id).
+    Fast DDS would give it the dead process's id, and so its shared-memory port, which the live writers
+    still have mapped: a respawned plant once heard nothing for a minute, its graph never complete,
+    while the others heard it (a known limitation of Fast DDS 2.14's shared-memory transport after a
+    process is killed). Unchanged: a secure run (TCP only), a user's own FASTRTPS_DEFAULT_PROFILES_FILE,
+    and a domain with no such id left."""
+    if spec.secure or "FASTRTPS_DEFAULT_PROFILES_FILE" in os.environ:
+        return env
+    from ..net.dds import unused_participant_id, write_profile
+
+    participant_id = unused_participant_id(int(env.get("ROS_DOMAIN_ID", spec.domain)))
+    if participant_id is None:
+        return env
+    name = f"fastdds_respawn_{child.name.replace(' ', '_')}_{child.restarts}.xml"
+    path = write_profile(run_dir, spec.heartbeat_ms, participant_id, name=name)
+    return {**env, "FASTRTPS_DEFAULT_PROFILES_FILE": str(path)}
 
 
 def _respawns_plant(spec: RunSpec, plant: Child, code: int, monitor: "Monitor") -> bool:
