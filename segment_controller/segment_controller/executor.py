@@ -175,7 +175,7 @@ class WaitSetExecutor(Executor):
             if self._due_at is not None and time.monotonic() >= self._due_at:  # a timer first
                 self._run_timers(self._timers)
                 if time.monotonic() >= self._next_slow_timers + self.slow_period:  # and the slow ones, overdue
-                    self._poll_slow_timers()
+                    self._poll_slow(services=False)
 
     def _take_response(self, c) -> None:
         header, response = c.handle.take_response(c.srv_type.Response)
@@ -188,25 +188,14 @@ class WaitSetExecutor(Executor):
         future._set_executor(self)
         future.set_result(response)
 
-    def _poll_slow_timers(self) -> None:
-        """The slow timers alone, without waiting, in the middle of a round (not the services: a service
-        may make or destroy entities that the round is going through)."""
+    def _poll_slow(self, services: bool = True) -> None:
+        """The slow timers and (`services`) the services, without waiting. In the middle of a round
+        only the timers: a service may make or destroy entities that the round is going through."""
         ws = self._slow
         ws.clear_entities()
         for t in self._slow_timers:
             ws.add_timer(t.handle)
-        ws.wait(0)
-        for p in ws.get_ready_entities("timer"):
-            self._call_timer(self._timer_of[p])
-        self._next_slow_timers = time.monotonic()
-
-    def _poll_slow(self) -> None:
-        """The slow timers and the services, without waiting."""
-        ws = self._slow
-        ws.clear_entities()
-        for t in self._slow_timers:
-            ws.add_timer(t.handle)
-        for s in self._services:
+        for s in self._services if services else ():
             ws.add_service(s.handle)
         ws.wait(0)
         for p in ws.get_ready_entities("timer"):
